@@ -1,0 +1,125 @@
+"""The `kviz` command line (SPEC §3). Expected faults print one line and exit 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from kviz import __version__
+from kviz.errors import KvizError
+
+EXIT_BAD_INPUT = 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "run"):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return args.run(args) or 0
+    except KvizError as error:
+        print(f"kviz: error: {error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("kviz: interrupted", file=sys.stderr)
+        return 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kviz",
+        description="Multi-Kinect-v2 gait capture and analysis around the Rerun viewer.",
+    )
+    parser.add_argument("--version", action="version", version=f"kviz {__version__}")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND")
+    _add_demo(commands)
+    _add_import(commands)
+    _add_inspect(commands)
+    return parser
+
+
+def _add_demo(commands) -> None:
+    demo = commands.add_parser(
+        "demo",
+        help="the main job on what exists so far: import a real GIST walk and inspect it",
+        description="Imports one real six-Kinect GIST walk into the store (once), checks it and "
+        "prints its summary and how to open it in the Rerun viewer.",
+    )
+    demo.add_argument(
+        "--root", type=Path, help="data root (default: $KVIZ_DATA_ROOT or recordings/)"
+    )
+    demo.add_argument(
+        "--walk", type=Path, help="GIST walk folder (default: shared data human1_normal1)"
+    )
+    demo.set_defaults(run=_run_demo)
+
+
+def _add_import(commands) -> None:
+    importer = commands.add_parser("import", help="bring recordings made elsewhere into the store")
+    formats = importer.add_subparsers(title="formats", metavar="FORMAT")
+    gist = formats.add_parser(
+        "gist",
+        help="GIST six-Kinect-v2 skeleton files (one folder per walk)",
+        description="A walk folder (*_SkeletonData<n>.csv) becomes the recording OUT; a folder "
+        "of walk folders becomes one recording per walk under OUT. Nothing existing is "
+        "overwritten.",
+    )
+    gist.add_argument("folder", type=Path, metavar="DIR")
+    gist.add_argument("--out", type=Path, required=True, metavar="RECORDING_DIR")
+    gist.add_argument("--json", action="store_true", help="print what was imported as JSON")
+    gist.set_defaults(run=_run_import_gist)
+
+
+def _add_inspect(commands) -> None:
+    inspect = commands.add_parser(
+        "inspect",
+        help="summary of a recording, a session or an .rrd",
+        description="Sensors, frames, time span, share of joints present and state; files are "
+        "checked against the manifest (sizes, sha256) first.",
+    )
+    inspect.add_argument("path", type=Path, metavar="PATH")
+    inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
+    inspect.add_argument("--no-verify", action="store_true", help="skip the sha256 check")
+    inspect.set_defaults(run=_run_inspect)
+
+
+def _run_import_gist(args) -> int:
+    from kviz.gist_import import import_gist, walk_folders
+    from kviz.progress import progress_bar
+
+    total = len(walk_folders(args.folder))
+    with progress_bar(total, "importing GIST walks") as advance:
+        imported = import_gist(args.folder, args.out, on_walk=lambda _walk: advance())
+    if args.json:
+        print(json.dumps([{"recording_dir": str(p), "sensors": m.sensor_ids()}
+                          for p, m in imported], indent=2))
+    else:
+        for path, manifest in imported:
+            print(f"{path}: {len(manifest.sensors)} sensors ({', '.join(manifest.sensor_ids())})")
+    return 0
+
+
+def _run_inspect(args) -> int:
+    from kviz.inspect import inspect_path
+    from kviz.report import print_summary
+
+    summary = inspect_path(args.path, verify=not args.no_verify)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print_summary(summary)
+    return 0
+
+
+def _run_demo(args) -> int:
+    from kviz.demo import run_demo
+
+    return run_demo(root=args.root, walk=args.walk)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

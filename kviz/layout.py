@@ -1,0 +1,128 @@
+"""The Rerun log layout of kviz: every entity path, timeline and column name, defined once.
+
+The entity tree mirrors the transform tree (SPEC §4): `world/sensors/<id>` carries
+world_from_sensor, and everything a sensor sees lives beneath it in that sensor's camera frame.
+Every writer and reader in kviz builds its paths here; `docs/log-layout.md` describes the tree.
+No rerun import: the layout is names only.
+"""
+
+from __future__ import annotations
+
+from kviz.vocabulary import sensor_number
+
+APPLICATION_ID = "kviz"
+
+# --- Timelines -------------------------------------------------------------------------------
+
+# Everything captured, stamped in server time (a timestamp timeline; seconds since the Unix
+# epoch inside kviz, nanoseconds in the file).
+CAPTURE_TIME = "capture_time"
+# The resampled 30 Hz analysis grid: frame n is at t0 + n / 30 s.
+FRAME = "frame"
+# Calibration stages in order (detection, corners, Procrustes, graph, ICP iterations, ...).
+CALIB_STEP = "calib_step"
+
+# --- World -----------------------------------------------------------------------------------
+
+WORLD = "world"
+SENSORS = "world/sensors"
+MARKERS = "world/markers"
+FUSED_SKELETON = "world/fused/skeleton"
+REFERENCE_MARKERS = "world/reference/markers"
+
+
+def sensor(sensor_id: str) -> str:
+    """Transform3D world_from_sensor; the sensor's camera frame (Kinect LUF) below it."""
+    sensor_number(sensor_id)  # reject a bad id before it becomes a path
+    return f"{SENSORS}/{sensor_id}"
+
+
+def sensor_skeleton(sensor_id: str) -> str:
+    """Points3D of the 25 joints in the sensor frame, plus the `tracking_state` component."""
+    return f"{sensor(sensor_id)}/skeleton"
+
+
+def sensor_depth(sensor_id: str) -> str:
+    """Pinhole (static) and DepthImage, uint16 millimetres."""
+    return f"{sensor(sensor_id)}/depth"
+
+
+def sensor_body_index(sensor_id: str) -> str:
+    """SegmentationImage uint8 (0-5 a body, 255 none), a child of the depth camera."""
+    return f"{sensor_depth(sensor_id)}/body_index"
+
+
+def sensor_color(sensor_id: str) -> str:
+    """Transform3D depth-to-colour offset, Pinhole (static) and EncodedImage (JPEG)."""
+    return f"{sensor(sensor_id)}/color"
+
+
+def sensor_marker_detections(sensor_id: str) -> str:
+    """2D marker outlines, ids and corner order drawn on the colour image."""
+    return f"{sensor_color(sensor_id)}/markers"
+
+
+def sensor_points(sensor_id: str) -> str:
+    """Points3D point cloud in the sensor frame."""
+    return f"{sensor(sensor_id)}/points"
+
+
+def marker(marker_id: int) -> str:
+    """Transform3D world_from_marker; its 3D corners beneath."""
+    return f"{MARKERS}/{int(marker_id)}"
+
+
+# --- Calibration, gait, synchronization ------------------------------------------------------
+
+CALIB_GRAPH = "calib/graph"
+
+
+def calib_residual(name: str) -> str:
+    return f"calib/residuals/{name}"
+
+
+def calib_icp(sensor_id: str) -> str:
+    sensor_number(sensor_id)
+    return f"calib/icp/{sensor_id}"
+
+
+GAIT_ANKLE_LEFT = "gait/ankles/left"
+GAIT_ANKLE_RIGHT = "gait/ankles/right"
+GAIT_CROSSINGS = "gait/crossings"
+GAIT_STEPS = "gait/steps"
+
+
+def gait_step_parameter(parameter: str) -> str:
+    return f"{GAIT_STEPS}/{parameter}"
+
+
+def sync_offset(sensor_id: str) -> str:
+    sensor_number(sensor_id)
+    return f"sync/offset/{sensor_id}"
+
+
+def sync_rtt(sensor_id: str) -> str:
+    sensor_number(sensor_id)
+    return f"sync/rtt/{sensor_id}"
+
+
+# --- Skeleton drawing ------------------------------------------------------------------------
+
+# Class ids of the annotation context logged at `world`: sensor Kn draws with class n, so that a
+# sensor has the same colour in every file; the fused skeleton and the mocap have their own.
+FUSED_CLASS_ID = 100
+REFERENCE_CLASS_ID = 101
+
+
+def skeleton_class_id(sensor_id: str) -> int:
+    return sensor_number(sensor_id)
+
+
+# --- Column names when reading back ----------------------------------------------------------
+
+TRACKING_STATE = "tracking_state"  # custom component on the skeleton entity, uint8 per joint
+
+
+def column(entity_path: str, component: str) -> str:
+    """A dataframe column name: column("world/sensors/K1/skeleton", "Points3D:positions")."""
+    return f"/{entity_path.lstrip('/')}:{component}"

@@ -1,0 +1,198 @@
+"""A recording's manifest.json: its sensors, their files with byte sizes and sha256, its state.
+
+The manifest is the recording's inventory. Nothing is analysed unless its files match it, and
+it is written atomically (temporary file, then rename) so that a crash never leaves half of one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from kviz.errors import KvizError, file_error
+from kviz.vocabulary import is_sensor_id, sorted_sensor_ids
+
+MANIFEST_NAME = "manifest.json"
+MANIFEST_SCHEMA = "kviz.manifest/1"
+_HASH_CHUNK_BYTES = 1 << 20
+
+
+class RecordingState(enum.StrEnum):
+    RECORDING = "recording"
+    TRANSFERRING = "transferring"
+    COMPLETE = "complete"
+    PARTIAL = "partial"
+    FAILED = "failed"
+
+
+class TrackingStates(enum.StrEnum):
+    """Where a stream's per-joint tracking states came from."""
+
+    SENSOR = "sensor"  # reported by the Kinect SDK (or the simulator modelling it)
+    ABSENT_STORED_AS_TRACKED = "absent in source; stored as Tracked"
+
+
+class Frame(enum.StrEnum):
+    """Which frame a recording's skeletons are in."""
+
+    SENSOR = "sensor"  # each sensor's own camera frame: needs calibration.toml
+    WORLD = "world"  # already in one common frame (imported data): world_from_sensor = identity
+
+
+@dataclass(frozen=True)
+class SensorEntry:
+    file: str  # relative to the recording folder
+    size_bytes: int
+    sha256: str
+    frames: int
+    t_first_s: float | None = None
+    t_last_s: float | None = None
+    tracking_states: TrackingStates = TrackingStates.SENSOR
+    source: str | None = None  # the file the stream was made from, if any
+    clock_offset_s: float | None = None  # client clock minus server clock, from sync
+
+
+@dataclass(frozen=True)
+class Manifest:
+    recording: str
+    recording_id: str  # the Rerun recording id shared by every .rrd of this recording
+    state: RecordingState
+    sensors: dict[str, SensorEntry]
+    created_utc: str
+    clock: str  # what capture_time means for this recording
+    frame: Frame = Frame.SENSOR
+    subject: str | None = None
+    source: str | None = None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+    schema: str = MANIFEST_SCHEMA
+
+    def sensor_ids(self) -> list[str]:
+        return sorted_sensor_ids(self.sensors)
+
+    def with_state(self, state: RecordingState) -> Manifest:
+        return dataclasses.replace(self, state=RecordingState(state))
+
+
+def sha256_of(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        while chunk := stream.read(_HASH_CHUNK_BYTES):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def sensor_entry_for(path: Path, recording_dir: Path, **fields) -> SensorEntry:
+    """A SensorEntry whose size and sha256 are read from the file as it is now."""
+    return SensorEntry(
+        file=path.relative_to(recording_dir).as_posix(),
+        size_bytes=path.stat().st_size,
+        sha256=sha256_of(path),
+        **fields,
+    )
+
+
+def manifest_to_json(manifest: Manifest) -> str:
+    data = dataclasses.asdict(manifest)
+    data["notes"] = list(manifest.notes)
+    data["sensors"] = {sid: data["sensors"][sid] for sid in manifest.sensor_ids()}
+    return json.dumps(data, indent=2) + "\n"
+
+
+def write_manifest(recording_dir: Path, manifest: Manifest, *, replace: bool = False) -> Path:
+    """Write manifest.json atomically. An existing manifest is replaced only when asked to."""
+    path = Path(recording_dir) / MANIFEST_NAME
+    if path.exists() and not replace:
+        raise file_error(path, "exists already; nothing was overwritten")
+    temporary = path.with_name(f".{MANIFEST_NAME}.{os.getpid()}.tmp")
+    temporary.write_text(manifest_to_json(manifest))
+    os.replace(temporary, path)
+    return path
+
+
+def read_manifest(recording_dir: Path) -> Manifest:
+    path = Path(recording_dir) / MANIFEST_NAME
+    if not path.is_file():
+        raise file_error(path, "missing: not a kviz recording folder")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise file_error(path, f"not valid JSON ({error})") from None
+    return _manifest_from_dict(data, path)
+
+
+def _manifest_from_dict(data: object, path: Path) -> Manifest:
+    if not isinstance(data, dict):
+        raise file_error(path, "not a JSON object")
+    if data.get("schema") != MANIFEST_SCHEMA:
+        raise file_error(path, f"schema is {data.get('schema')!r}, expected {MANIFEST_SCHEMA!r}")
+    try:
+        sensors = {
+            sensor_id: _sensor_entry_from_dict(entry, sensor_id, path)
+            for sensor_id, entry in dict(data["sensors"]).items()
+        }
+        return Manifest(
+            recording=str(data["recording"]),
+            recording_id=str(data["recording_id"]),
+            state=RecordingState(data["state"]),
+            sensors=sensors,
+            created_utc=str(data["created_utc"]),
+            clock=str(data["clock"]),
+            frame=Frame(data.get("frame", Frame.SENSOR)),
+            subject=data.get("subject"),
+            source=data.get("source"),
+            notes=tuple(data.get("notes", ())),
+        )
+    except KeyError as error:
+        raise file_error(path, f"missing field {error.args[0]!r}") from None
+    except ValueError as error:
+        raise file_error(path, f"bad value: {error}") from None
+
+
+def _sensor_entry_from_dict(entry: dict, sensor_id: str, path: Path) -> SensorEntry:
+    if not is_sensor_id(sensor_id):
+        raise file_error(path, f"bad sensor id {sensor_id!r}")
+    known = {f.name for f in dataclasses.fields(SensorEntry)}
+    unknown = set(entry) - known
+    if unknown:
+        raise file_error(path, f"sensor {sensor_id}: unknown fields {sorted(unknown)}")
+    fields = dict(entry)
+    fields["tracking_states"] = TrackingStates(fields.get("tracking_states", "sensor"))
+    try:
+        return SensorEntry(**fields)
+    except TypeError as error:
+        raise file_error(path, f"sensor {sensor_id}: {error}") from None
+
+
+def verify_files(recording_dir: Path, manifest: Manifest) -> None:
+    """Check every sensor file against the manifest: present, same size, same sha256.
+
+    Raises KvizError naming the first file that does not match.
+    """
+    for sensor_id in manifest.sensor_ids():
+        entry = manifest.sensors[sensor_id]
+        path = Path(recording_dir) / entry.file
+        if not path.is_file():
+            raise file_error(path, f"missing (listed for sensor {sensor_id} in the manifest)")
+        size_bytes = path.stat().st_size
+        if size_bytes != entry.size_bytes:
+            raise file_error(
+                path, f"size {size_bytes} bytes, the manifest says {entry.size_bytes}"
+            )
+        digest = sha256_of(path)
+        if digest != entry.sha256:
+            raise file_error(
+                path, f"sha256 mismatch: file {digest[:12]}..., manifest {entry.sha256[:12]}..."
+            )
+
+
+def require_complete(recording_dir: Path, manifest: Manifest) -> None:
+    if manifest.state is not RecordingState.COMPLETE:
+        raise KvizError(
+            f"{Path(recording_dir) / MANIFEST_NAME}: recording state is {manifest.state.value}, "
+            "not complete"
+        )

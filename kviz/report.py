@@ -1,0 +1,54 @@
+"""Human-readable printing of the summaries that `kviz inspect` builds."""
+
+from __future__ import annotations
+
+from rich.console import Console
+from rich.table import Table
+
+_console = Console()
+
+
+def print_summary(summary: dict) -> None:
+    if summary["kind"] == "folder":
+        for recording in summary["recordings"]:
+            print_recording(recording)
+    elif summary["kind"] == "recording":
+        print_recording(summary)
+    else:
+        _console.print(f"[bold]{summary['file']}[/bold]  recording id {summary['recording_id']}")
+        _console.print(sensor_table([summary]))
+
+
+def print_recording(summary: dict) -> None:
+    verified = "files match the manifest" if summary["verified"] else "not verified"
+    span = ""
+    if summary["t_first_s"] is not None:
+        span = f", {summary['t_last_s'] - summary['t_first_s']:.2f} s"
+    _console.print(
+        f"[bold]{summary['path']}[/bold]  {summary['state']}, {verified}, "
+        f"{len(summary['sensors'])} sensors{span}, skeletons in the {summary['frame']} frame"
+    )
+    _console.print(sensor_table(summary["sensors"]))
+    for note in summary["notes"]:
+        _console.print(f"  note: {note}")
+
+
+def sensor_table(sensors: list[dict]) -> Table:
+    table = Table(box=None, pad_edge=False)
+    for name in ("sensor", "frames", "first s", "last s", "rate Hz", "present", "inferred",
+                 "depth", "color"):
+        table.add_column(name, justify="left" if name == "sensor" else "right")
+    for s in sensors:
+        has_frames = s.get("frames", 0) > 0
+        table.add_row(
+            s["sensor"],
+            str(s.get("frames", 0)),
+            f"{s['t_first_s']:.3f}" if has_frames else "-",
+            f"{s['t_last_s']:.3f}" if has_frames else "-",
+            f"{s['rate_hz']:.1f}" if has_frames and s.get("rate_hz") else "-",
+            f"{100 * s['joints_present']:.1f}%" if has_frames else "-",
+            f"{100 * s['joints_inferred']:.1f}%" if has_frames else "-",
+            str(s.get("depth_frames", 0)),
+            str(s.get("color_frames", 0)),
+        )
+    return table
