@@ -8,6 +8,11 @@ The time column is the seconds field of the capture computer's clock: it wraps f
 once a minute (8 of the 240 shipped files do, e.g. human3_normal4 sensor 1 at row 38). kviz
 unwraps it with a 60-s period, the same way for every file of a walk, so a walk's sensors stay
 on one clock.
+
+The last row or two of some files hold uninitialised memory, not measurements: subnormal floats
+such as 6.9e-310 beside values that cannot be coordinates (1.6e+267, or the row's own time
+stamp), 8 of the 240 files. Such a row is kept (the frame exists) with all 25 joints missing
+(NaN): one garbage value makes the rest of its row untrustworthy.
 """
 
 from __future__ import annotations
@@ -24,6 +29,11 @@ from kviz.vocabulary import N_JOINTS, sensor_id
 _FIELDS_PER_ROW = 1 + 4 * N_JOINTS
 _FILE_NAME = re.compile(r"(?P<walk>.+)_SkeletonData(?P<number>[1-9][0-9]?)\.csv")
 CLOCK_WRAP_S = 60.0
+# Beyond this a coordinate is not a position in a gait lab.
+MAX_PLAUSIBLE_COORDINATE_M = 100.0
+# Kinect coordinates are metres with about 1e-6 m resolution: nonzero values below this are
+# subnormal-range garbage, not positions.
+MIN_PLAUSIBLE_NONZERO_M = 1e-30
 
 
 @dataclass(frozen=True)
@@ -32,6 +42,7 @@ class GistSkeletonFile:
     sensor_id: str
     raw_times_s: np.ndarray  # (n_rows,) as written in the file (wrapping each minute)
     positions_m: np.ndarray  # (n_rows, 25, 3) float64, the dataset's floor frame (Z up)
+    garbage_rows: np.ndarray  # (n_rows,) bool: uninitialised values, positions set to NaN
 
 
 @dataclass(frozen=True)
@@ -70,13 +81,25 @@ def read_skeleton_file(path: Path, sensor: str) -> GistSkeletonFile:
     if not rows:
         raise file_error(path, "no skeleton rows")
     table = np.array(rows)
-    groups = table[:, 1:].reshape(len(rows), N_JOINTS, 4)
+    positions_m = table[:, 1:].reshape(len(rows), N_JOINTS, 4)[:, :, 1:].copy()
+    garbage = garbage_rows(positions_m)
+    positions_m[garbage] = np.nan
     return GistSkeletonFile(
         path=path,
         sensor_id=sensor,
         raw_times_s=table[:, 0].copy(),
-        positions_m=groups[:, :, 1:].copy(),
+        positions_m=positions_m,
+        garbage_rows=garbage,
     )
+
+
+def garbage_rows(positions_m: np.ndarray) -> np.ndarray:
+    """(n, 25, 3) -> (n,) True where any coordinate is uninitialised memory."""
+    magnitude = np.abs(positions_m)
+    implausible = (magnitude > MAX_PLAUSIBLE_COORDINATE_M) | (
+        (magnitude < MIN_PLAUSIBLE_NONZERO_M) & (magnitude > 0)
+    )
+    return implausible.reshape(len(positions_m), -1).any(axis=1)
 
 
 def _parse_row(line: str, path: Path, line_number: int) -> list[float]:

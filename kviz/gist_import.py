@@ -24,7 +24,7 @@ from kviz.manifest import (
 )
 from kviz.sensor_writer import SensorRrdWriter
 from kviz.store import new_recording_id, staged_recording, utc_now_iso
-from kviz.vocabulary import TrackingState
+from kviz.vocabulary import N_JOINTS, TrackingState
 
 GIST_CLOCK = (
     "GIST file time: seconds of the capture computer's minute, unwrapped (60-s period) onto one "
@@ -34,7 +34,8 @@ GIST_NOTES = (
     "Imported from the GIST six-Kinect-v2 dataset (Jun et al. 2020, IEEE Access 8:139881).",
     "Coordinates are the dataset's floor frame (Z up, walking along +Y); world_from_sensor is "
     "identity. Each concurrent sensor pair (K1,K2), (K3,K4), (K5,K6) has its own origin along Y.",
-    "The source has no tracking states: every joint is stored as Tracked.",
+    "The source has no tracking states: joints are stored as Tracked, except rows of "
+    "uninitialised values (listed below, if any), stored as NotTracked with NaN positions.",
 )
 
 
@@ -48,14 +49,12 @@ def import_walk(folder: Path, recording_dir: Path) -> Manifest:
         for gist_file, times_s in zip(walk.files, walk.times_s, strict=True):
             path = staging / f"{gist_file.sensor_id}.rrd"
             n_frames = times_s.shape[0]
+            states = np.full((n_frames, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8)
+            states[gist_file.garbage_rows] = TrackingState.NOT_TRACKED
             with SensorRrdWriter(
                 path, gist_file.sensor_id, recording_id, recording_name=walk.name
             ) as writer:
-                writer.write_skeletons(
-                    times_s,
-                    gist_file.positions_m,
-                    np.full((n_frames, 25), TrackingState.TRACKED, dtype=np.uint8),
-                )
+                writer.write_skeletons(times_s, gist_file.positions_m, states)
             entries[gist_file.sensor_id] = sensor_entry_for(
                 path,
                 staging,
@@ -81,8 +80,20 @@ def _manifest(walk: GistWalk, name: str, recording_id: str, entries: dict) -> Ma
         frame=Frame.WORLD,
         subject=walk.name.split("_", 1)[0],
         source=str(walk.folder),
-        notes=GIST_NOTES,
+        notes=GIST_NOTES + _garbage_notes(walk),
     )
+
+
+def _garbage_notes(walk: GistWalk) -> tuple[str, ...]:
+    notes = []
+    for gist_file in walk.files:
+        rows = np.flatnonzero(gist_file.garbage_rows) + 1
+        if rows.size:
+            notes.append(
+                f"{gist_file.sensor_id}: source row(s) {', '.join(map(str, rows))} of "
+                f"{gist_file.path.name} hold uninitialised values; stored as NotTracked (NaN)."
+            )
+    return tuple(notes)
 
 
 def walk_folders(folder: Path) -> list[Path]:

@@ -20,7 +20,6 @@ from kviz.vocabulary import (
     COLOR_INTRINSICS,
     COLOR_OFFSET_FROM_DEPTH_M,
     DEPTH_INTRINSICS,
-    JOINT_NAMES,
     MAX_SENSORS,
     N_JOINTS,
     CameraIntrinsics,
@@ -44,14 +43,13 @@ def sensor_color_rgb(sensor_id: str) -> tuple[int, int, int]:
 
 def skeleton_annotation_context() -> rr.AnnotationContext:
     """Classes for every possible sensor, the fused skeleton and the mocap, each with the same
-    bones, so that every file of a recording logs the identical context at `world`."""
-    keypoints = [rr.AnnotationInfo(id=j, label=name) for j, name in enumerate(JOINT_NAMES)]
+    bones, so that every file of a recording logs the identical context at `world`. Joint
+    names are left out: 25 labels per skeleton hide the skeleton."""
     bones = [(int(a), int(b)) for a, b in BONES]
 
     def describe(class_id: int, label: str, rgb: tuple[int, int, int]) -> rr.ClassDescription:
         return rr.ClassDescription(
             info=rr.AnnotationInfo(id=class_id, label=label, color=rgb),
-            keypoint_annotations=keypoints,
             keypoint_connections=bones,
         )
 
