@@ -1,4 +1,5 @@
-"""Progress bars for anything longer than a second, on stderr so that stdout stays parseable."""
+"""Progress bars for anything longer than a second, on stderr so that stdout stays parseable.
+Shown on a terminal only: in logs and pipes a bar is noise around the one-line errors."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ def progress_bar(total: int, description: str) -> Iterator[Callable[[], None]]:
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         console=_console,
+        disable=not _console.is_terminal,
     ) as progress:
         task = progress.add_task(description, total=total)
         yield lambda: progress.advance(task)

@@ -1,0 +1,42 @@
+"""Shared fixtures. Real data comes from ../shared/data beside the project (CI lays it there)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("KVIZ_SHARED_DATA", PROJECT_ROOT.parent / "shared" / "data"))
+GIST_ROOT = SHARED_DATA / "kinect2-gist" / "Pathological_Gaits"
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _rerun_config_in_tmp(tmp_path_factory):
+    """The rerun CLI writes analytics settings under XDG folders: keep them out of $HOME."""
+    base = tmp_path_factory.mktemp("xdg")
+    os.environ["XDG_CONFIG_HOME"] = str(base / "config")
+    os.environ["XDG_DATA_HOME"] = str(base / "data")
+
+
+@pytest.fixture(scope="session")
+def gist_root() -> Path:
+    if not GIST_ROOT.is_dir():
+        pytest.fail(f"real data missing: {GIST_ROOT} (set KVIZ_SHARED_DATA)")
+    return GIST_ROOT
+
+
+@pytest.fixture(scope="session")
+def gist_walk(gist_root) -> Path:
+    return gist_root / "human1_normal1"
+
+
+@pytest.fixture(scope="session")
+def imported_walk(gist_walk, tmp_path_factory) -> Path:
+    """human1_normal1 imported once per test session (read-only for tests)."""
+    from kviz.gist_import import import_walk
+
+    recording = tmp_path_factory.mktemp("store") / "demo" / "human1" / "gist" / "human1_normal1"
+    import_walk(gist_walk, recording)
+    return recording

@@ -1,0 +1,110 @@
+"""The command line as a user runs it: a real `kviz` process per call."""
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from kviz.cli import build_parser
+
+KVIZ = Path(sys.executable).parent / "kviz"
+
+
+def run(*args, **kwargs):
+    return subprocess.run([str(KVIZ), *map(str, args)], capture_output=True, text=True,
+                          timeout=120, **kwargs)
+
+
+def every_command(parser=None, prefix=()):
+    """All subcommand paths of the real parser, e.g. ("import", "gist")."""
+    parser = parser or build_parser()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield (*prefix, name)
+                yield from every_command(sub, (*prefix, name))
+
+
+def test_every_command_has_help():
+    commands = list(every_command())
+    assert ("import", "gist") in commands and ("inspect",) in commands
+    for command in [(), *commands]:
+        result = run(*command, "--help")
+        assert result.returncode == 0, (command, result.stderr)
+        assert "usage: kviz" in result.stdout
+
+
+def test_import_then_inspect_json(gist_walk, tmp_path):
+    out = tmp_path / "p" / "s" / "sess" / "walk1"
+    result = run("import", "gist", gist_walk, "--out", out, "--json")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)[0]["sensors"] == [f"K{n}" for n in range(1, 7)]
+    summary = json.loads(run("inspect", out, "--json").stdout)
+    assert summary["kind"] == "recording" and summary["state"] == "complete"
+    assert summary["verified"] is True
+    rows = {p.name[-5]: sum(1 for line in p.read_text().splitlines() if line.strip())
+            for p in gist_walk.glob("*.csv")}
+    assert {s["sensor"]: s["frames"] for s in summary["sensors"]} == {
+        f"K{n}": rows[n] for n in rows
+    }
+    for sensor in summary["sensors"]:
+        assert sensor["joints_present"] == pytest.approx(1.0)
+        assert 25 < sensor["rate_hz"] < 35
+    assert summary["t_first_s"] == pytest.approx(12.04)
+    text = run("inspect", out)
+    assert text.returncode == 0 and "K6" in text.stdout and "complete" in text.stdout
+
+
+def test_inspect_a_single_rrd_and_a_folder(imported_walk):
+    one = json.loads(run("inspect", imported_walk / "K3.rrd", "--json").stdout)
+    assert one["kind"] == "rrd" and one["sensor"] == "K3"
+    folder = json.loads(run("inspect", imported_walk.parent.parent, "--json").stdout)
+    assert [r["recording"] for r in folder["recordings"]] == ["human1_normal1"]
+
+
+def expect_bad_input(result, *fragments):
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("kviz: error: "), result.stderr
+    for fragment in fragments:
+        assert str(fragment) in lines[0]
+
+
+def test_checksum_mismatch_is_one_line_exit_2(gist_walk, tmp_path):
+    out = tmp_path / "walk"
+    assert run("import", "gist", gist_walk, "--out", out).returncode == 0
+    damaged = out / "K2.rrd"
+    data = bytearray(damaged.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    damaged.write_bytes(bytes(data))
+    expect_bad_input(run("inspect", out), damaged, "sha256 mismatch")
+    assert damaged.read_bytes() == bytes(data)
+
+
+def test_truncated_rrd_is_one_line_exit_2(imported_walk, tmp_path):
+    path = tmp_path / "K1.rrd"
+    path.write_bytes((imported_walk / "K1.rrd").read_bytes()[:-100])
+    expect_bad_input(run("inspect", path), path, "truncated")
+
+
+def test_import_over_existing_recording_is_refused(gist_walk, imported_walk):
+    expect_bad_input(run("import", "gist", gist_walk, "--out", imported_walk),
+                     imported_walk, "nothing was overwritten")
+
+
+def test_missing_paths_are_one_line_errors(tmp_path):
+    expect_bad_input(run("inspect", tmp_path / "nowhere"), "no such file or folder")
+    expect_bad_input(run("import", "gist", tmp_path / "nowhere", "--out", tmp_path / "o"),
+                     "no such folder")
+
+
+def test_demo_imports_once_and_reports(tmp_path, gist_walk):
+    first = run("demo", "--root", tmp_path, "--walk", gist_walk)
+    assert first.returncode == 0, first.stderr
+    assert "imported" in first.stdout and "rerun " in first.stdout
+    again = run("demo", "--root", tmp_path, "--walk", gist_walk)
+    assert again.returncode == 0 and "exists already" in again.stdout
+    assert len(list(tmp_path.rglob("manifest.json"))) == 1
