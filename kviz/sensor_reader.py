@@ -18,7 +18,13 @@ import pyarrow as pa
 from kviz import layout
 from kviz.errors import file_error
 from kviz.rrd_files import OpenedRrd, list_lengths, open_rrd, timestamps_s
-from kviz.vocabulary import N_JOINTS, is_sensor_id, sorted_sensor_ids
+from kviz.vocabulary import (
+    COLOR_INTRINSICS,
+    DEPTH_INTRINSICS,
+    N_JOINTS,
+    is_sensor_id,
+    sorted_sensor_ids,
+)
 
 _SENSOR_STREAM_SUFFIXES = ("/skeleton", "/depth", "/color", "/depth/body_index")
 
@@ -109,8 +115,9 @@ class SensorRrd:
             if image is None:
                 raise file_error(self.path, f"colour frame {row} does not decode as JPEG")
             frames.append(image)
+        empty_shape = (0, COLOR_INTRINSICS.height_px, COLOR_INTRINSICS.width_px, 3)
         return ImageStream(self.sensor_id, timestamps_s(table, layout.CAPTURE_TIME),
-                           _stack(frames, np.uint8))
+                           _stack(frames, np.uint8, empty_shape))
 
     def _raw_images(self, entity: str, archetype: str, dtype) -> ImageStream:
         table = self._table_with(entity, f"{archetype}:buffer")
@@ -124,8 +131,9 @@ class SensorRrd:
             if image.size != fmt["width"] * fmt["height"]:
                 raise file_error(self.path, f"{entity} frame {row}: buffer does not fit {fmt}")
             frames.append(image.reshape(fmt["height"], fmt["width"]))
+        empty_shape = (0, DEPTH_INTRINSICS.height_px, DEPTH_INTRINSICS.width_px)
         return ImageStream(self.sensor_id, timestamps_s(table, layout.CAPTURE_TIME),
-                           _stack(frames, dtype))
+                           _stack(frames, dtype, empty_shape))
 
     def image_counts(self) -> dict[str, int]:
         """Frames per image stream, without decoding any."""
@@ -174,7 +182,7 @@ def _column(table: pa.Table, entity: str, component: str, path: Path) -> pa.Arra
     return table.column(name).combine_chunks()
 
 
-def _stack(frames: list[np.ndarray], dtype) -> np.ndarray:
+def _stack(frames: list[np.ndarray], dtype, empty_shape: tuple[int, ...]) -> np.ndarray:
     if not frames:
-        return np.zeros((0, 0, 0), dtype=dtype)
+        return np.zeros(empty_shape, dtype=dtype)
     return np.stack(frames)
