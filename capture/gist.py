@@ -55,12 +55,12 @@ class GistWalk:
 
 def sensor_files(folder: Path) -> dict[str, Path]:
     """Sensor id -> file for the `*_SkeletonData<n>.csv` files in one walk folder."""
-    found: dict[str, Path] = {}
-    for path in sorted(Path(folder).iterdir()):
+    found: dict[int, Path] = {}
+    for path in Path(folder).iterdir():
         match = _FILE_NAME.fullmatch(path.name)
         if match and path.is_file():
-            found[sensor_id(int(match.group("number")))] = path
-    return found
+            found[int(match.group("number"))] = path
+    return {sensor_id(number): found[number] for number in sorted(found)}
 
 
 def is_walk_folder(folder: Path) -> bool:

@@ -8,6 +8,7 @@ exists, on shipped real data.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 
 from kviz.errors import file_error
@@ -39,5 +40,6 @@ def run_demo(root: Path | None = None, walk: Path | None = None) -> int:
         print(f"imported {walk} -> {recording_dir}")
     print_recording(recording_summary(recording_dir))
     print("\nopen it in the Rerun viewer (six skeletons with bones, on one timeline):")
-    print(f"  rerun {recording_dir}/*.rrd")
+    rerun = Path(sys.executable).parent / "rerun"
+    print(f"  {rerun} {recording_dir}/*.rrd")
     return 0

@@ -52,7 +52,7 @@ def import_walk(folder: Path, recording_dir: Path) -> Manifest:
             states = np.full((n_frames, N_JOINTS), TrackingState.TRACKED, dtype=np.uint8)
             states[gist_file.garbage_rows] = TrackingState.NOT_TRACKED
             with SensorRrdWriter(
-                path, gist_file.sensor_id, recording_id, recording_name=walk.name
+                path, gist_file.sensor_id, recording_id, recording_name=recording_dir.name
             ) as writer:
                 writer.write_skeletons(times_s, gist_file.positions_m, states)
             entries[gist_file.sensor_id] = sensor_entry_for(
@@ -62,7 +62,7 @@ def import_walk(folder: Path, recording_dir: Path) -> Manifest:
                 t_first_s=float(times_s[0]),
                 t_last_s=float(times_s[-1]),
                 tracking_states=TrackingStates.ABSENT_STORED_AS_TRACKED,
-                source=str(gist_file.path),
+                source=str(gist_file.path.resolve()),
             )
         manifest = _manifest(walk, recording_dir.name, recording_id, entries)
         write_manifest(staging, manifest)
@@ -79,7 +79,7 @@ def _manifest(walk: GistWalk, name: str, recording_id: str, entries: dict) -> Ma
         clock=GIST_CLOCK,
         frame=Frame.WORLD,
         subject=walk.name.split("_", 1)[0],
-        source=str(walk.folder),
+        source=str(walk.folder.resolve()),
         notes=GIST_NOTES + _garbage_notes(walk),
     )
 

@@ -125,47 +125,72 @@ def read_manifest(recording_dir: Path) -> Manifest:
     return _manifest_from_dict(data, path)
 
 
+_MANIFEST_TYPES = {
+    "schema": str, "recording": str, "recording_id": str, "state": str, "sensors": dict,
+    "created_utc": str, "clock": str, "frame": str, "subject": (str, type(None)),
+    "source": (str, type(None)), "notes": list,
+}
+_SENSOR_TYPES = {
+    "file": str, "size_bytes": int, "sha256": str, "frames": int,
+    "t_first_s": (float, int, type(None)), "t_last_s": (float, int, type(None)),
+    "tracking_states": str, "source": (str, type(None)),
+    "clock_offset_s": (float, int, type(None)),
+}
+_OPTIONAL_FIELDS = {"frame", "subject", "source", "notes", "t_first_s", "t_last_s",
+                    "tracking_states", "clock_offset_s"}
+
+
+def _check_fields(data: dict, types: dict, path: Path, where: str) -> None:
+    """Every field known, present unless optional, and of its JSON type."""
+    unknown = sorted(set(data) - set(types))
+    if unknown:
+        raise file_error(path, f"{where}unknown field(s) {unknown}")
+    for name, expected in types.items():
+        if name not in data:
+            if name in _OPTIONAL_FIELDS:
+                continue
+            raise file_error(path, f"{where}missing field {name!r}")
+        value = data[name]
+        if isinstance(value, bool) or not isinstance(value, expected):
+            raise file_error(path, f"{where}field {name!r} has the wrong type ({value!r})")
+
+
 def _manifest_from_dict(data: object, path: Path) -> Manifest:
     if not isinstance(data, dict):
         raise file_error(path, "not a JSON object")
     if data.get("schema") != MANIFEST_SCHEMA:
         raise file_error(path, f"schema is {data.get('schema')!r}, expected {MANIFEST_SCHEMA!r}")
+    _check_fields(data, _MANIFEST_TYPES, path, "")
     try:
         sensors = {
             sensor_id: _sensor_entry_from_dict(entry, sensor_id, path)
-            for sensor_id, entry in dict(data["sensors"]).items()
+            for sensor_id, entry in data["sensors"].items()
         }
         return Manifest(
-            recording=str(data["recording"]),
-            recording_id=str(data["recording_id"]),
+            recording=data["recording"],
+            recording_id=data["recording_id"],
             state=RecordingState(data["state"]),
             sensors=sensors,
-            created_utc=str(data["created_utc"]),
-            clock=str(data["clock"]),
+            created_utc=data["created_utc"],
+            clock=data["clock"],
             frame=Frame(data.get("frame", Frame.SENSOR)),
             subject=data.get("subject"),
             source=data.get("source"),
-            notes=tuple(data.get("notes", ())),
+            notes=tuple(str(note) for note in data.get("notes", ())),
         )
-    except KeyError as error:
-        raise file_error(path, f"missing field {error.args[0]!r}") from None
     except ValueError as error:
         raise file_error(path, f"bad value: {error}") from None
 
 
-def _sensor_entry_from_dict(entry: dict, sensor_id: str, path: Path) -> SensorEntry:
+def _sensor_entry_from_dict(entry: object, sensor_id: str, path: Path) -> SensorEntry:
     if not is_sensor_id(sensor_id):
         raise file_error(path, f"bad sensor id {sensor_id!r}")
-    known = {f.name for f in dataclasses.fields(SensorEntry)}
-    unknown = set(entry) - known
-    if unknown:
-        raise file_error(path, f"sensor {sensor_id}: unknown fields {sorted(unknown)}")
+    if not isinstance(entry, dict):
+        raise file_error(path, f"sensor {sensor_id}: not a JSON object")
+    _check_fields(entry, _SENSOR_TYPES, path, f"sensor {sensor_id}: ")
     fields = dict(entry)
     fields["tracking_states"] = TrackingStates(fields.get("tracking_states", "sensor"))
-    try:
-        return SensorEntry(**fields)
-    except TypeError as error:
-        raise file_error(path, f"sensor {sensor_id}: {error}") from None
+    return SensorEntry(**fields)
 
 
 def verify_files(recording_dir: Path, manifest: Manifest) -> None:

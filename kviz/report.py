@@ -29,6 +29,9 @@ def print_recording(summary: dict) -> None:
         f"{len(summary['sensors'])} sensors{span}, skeletons in the {summary['frame']} frame"
     )
     _console.print(sensor_table(summary["sensors"]))
+    if summary["state"] != "complete":
+        _console.print(f"  [bold red]warning[/bold red]: state is {summary['state']}: "
+                       "not all of this recording may be here; analyses will say so")
     for note in summary["notes"]:
         _console.print(f"  note: {note}")
 

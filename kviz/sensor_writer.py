@@ -16,10 +16,12 @@ import rerun as rr
 from kviz import layout
 from kviz.errors import KvizError, file_error
 from kviz.vocabulary import (
+    BODY_INDEX_NONE,
     BONES,
     COLOR_INTRINSICS,
     COLOR_OFFSET_FROM_DEPTH_M,
     DEPTH_INTRINSICS,
+    MAX_BODIES,
     MAX_SENSORS,
     N_JOINTS,
     CameraIntrinsics,
@@ -32,6 +34,9 @@ _SENSOR_PALETTE_RGB = (
     (230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240),
     (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128), (170, 110, 40), (128, 0, 0),
 )
+_BODY_PALETTE_RGB = (
+    (255, 80, 80), (80, 255, 80), (80, 160, 255), (255, 220, 60), (255, 80, 255), (60, 255, 255),
+)
 _FUSED_RGB = (20, 20, 20)
 _REFERENCE_RGB = (255, 215, 0)
 JPEG_QUALITY = 90
@@ -43,8 +48,7 @@ def sensor_color_rgb(sensor_id: str) -> tuple[int, int, int]:
 
 def skeleton_annotation_context() -> rr.AnnotationContext:
     """Classes for every possible sensor, the fused skeleton and the mocap, each with the same
-    bones, so that every file of a recording logs the identical context at `world`. Joint
-    names are left out: 25 labels per skeleton hide the skeleton."""
+    bones, so that every file of a recording logs the identical context at `world`."""
     bones = [(int(a), int(b)) for a, b in BONES]
 
     def describe(class_id: int, label: str, rgb: tuple[int, int, int]) -> rr.ClassDescription:
@@ -59,6 +63,16 @@ def skeleton_annotation_context() -> rr.AnnotationContext:
     classes.append(describe(layout.FUSED_CLASS_ID, "fused", _FUSED_RGB))
     classes.append(describe(layout.REFERENCE_CLASS_ID, "reference", _REFERENCE_RGB))
     return rr.AnnotationContext(classes)
+
+
+def body_index_annotation_context() -> rr.AnnotationContext:
+    """Bodies 0-5 in bright colours, background (255) transparent."""
+    bodies = [
+        rr.AnnotationInfo(id=body, label=f"body {body}", color=(*_BODY_PALETTE_RGB[body], 160))
+        for body in range(MAX_BODIES)
+    ]
+    background = rr.AnnotationInfo(id=BODY_INDEX_NONE, label="none", color=(0, 0, 0, 0))
+    return rr.AnnotationContext([*bodies, background])
 
 
 def check_skeleton_arrays(
@@ -138,8 +152,11 @@ class SensorRrdWriter:
         tracking = rr.AnyValues.columns(
             **{layout.TRACKING_STATE: states.reshape(-1)}
         ).partition(lengths=lengths)
+        entity = layout.sensor_skeleton(self.sensor_id)
+        # The class label ("K3") would otherwise be printed beside each of the 25 joints.
+        self._rec.log(entity, rr.Points3D.from_fields(show_labels=False), static=True)
         self._rec.send_columns(
-            layout.sensor_skeleton(self.sensor_id),
+            entity,
             indexes=[rr.TimeColumn(layout.CAPTURE_TIME, timestamp=times_s)],
             columns=[*points, *tracking],
         )
@@ -203,6 +220,11 @@ class SensorRrdWriter:
         if "depth" not in self._cameras_logged:
             self._rec.log(
                 layout.sensor_depth(self.sensor_id), _pinhole(self._depth_intrinsics), static=True
+            )
+            # Body-index pixels are body numbers, not sensor classes: their own context.
+            self._rec.log(
+                layout.sensor_body_index(self.sensor_id), body_index_annotation_context(),
+                static=True,
             )
             self._cameras_logged.add("depth")
 

@@ -79,7 +79,11 @@ def test_size_mismatch_and_missing_file(tmp_path):
         (lambda d: d.pop("recording_id"), "missing field 'recording_id'"),
         (lambda d: d.update(schema="other/9"), "schema is 'other/9'"),
         (lambda d: d["sensors"].update(S1=d["sensors"]["K1"]), "bad sensor id 'S1'"),
-        (lambda d: d["sensors"]["K1"].update(colour="red"), "unknown fields"),
+        (lambda d: d["sensors"]["K1"].update(colour="red"), "unknown field"),
+        (lambda d: d.update(extra=1), r"unknown field\(s\) \['extra'\]"),
+        (lambda d: d["sensors"]["K1"].pop("frames"), "sensor K1: missing field 'frames'"),
+        (lambda d: d["sensors"]["K1"].update(size_bytes="12"), "'size_bytes' has the wrong type"),
+        (lambda d: d.update(sensors=[]), "'sensors' has the wrong type"),
     ],
 )
 def test_bad_manifests_are_one_line_errors(tmp_path, edit, fault):
