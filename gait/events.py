@@ -1,0 +1,84 @@
+"""Foot-passing events: where the ankle trajectories cross along the walking direction (the
+paper's Figure 7), timed to a fraction of a frame.
+
+d(t) = along(left ankle) - along(right ankle). A crossing is a change of sign of d, but real
+Kinect ankles jitter by a centimetre or two, and near d = 0 that flips the sign back and forth
+(the GIST data has such triples, e.g. human3 at 16.14/16.18/16.21 s). So a crossing counts
+only when d travels from below -hysteresis_m to above +hysteresis_m (or back); its time is
+the zero of a straight line fitted to d over that transition, which spreads the jitter over
+all the samples in it. A foot swinging past the other moves about 3-4 m/s relative to it, so a
+real transition lasts a frame or two, while jitter never reaches 3 cm on both sides.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from kviz.vocabulary import Side
+
+HYSTERESIS_M = 0.03
+# A swing takes about 0.4 s (a third of a gait cycle): two crossings closer than this are
+# one crossing seen twice.
+MIN_INTERVAL_S = 0.25
+# Across a longer stretch without both ankles the order of the feet is unknown.
+MAX_MISSING_S = 0.3
+
+
+@dataclass(frozen=True)
+class Crossing:
+    time_s: float
+    swing: Side  # the foot that passes the other
+    stance: Side  # the foot on the ground, whose placement this crossing marks
+
+
+def ankle_crossings(
+    times_s: np.ndarray,
+    along_left_m: np.ndarray,
+    along_right_m: np.ndarray,
+    hysteresis_m: float = HYSTERESIS_M,
+    min_interval_s: float = MIN_INTERVAL_S,
+    max_missing_s: float = MAX_MISSING_S,
+) -> list[Crossing]:
+    """Crossings of the two ankles along the walking direction, in time order."""
+    times_s = np.asarray(times_s, dtype=np.float64)
+    d = np.asarray(along_left_m, dtype=np.float64) - np.asarray(along_right_m, dtype=np.float64)
+    if d.shape != times_s.shape:
+        raise ValueError(f"times {times_s.shape} and ankle series {d.shape} differ in shape")
+    crossings: list[Crossing] = []
+    state = 0  # -1 below the band, +1 above, 0 unknown
+    last_outside = -1  # index of the last sample outside the band on the current side
+    last_finite_time = -np.inf
+    for i, value in enumerate(d):
+        if not np.isfinite(value):
+            continue
+        if times_s[i] - last_finite_time > max_missing_s:
+            state = 0
+        last_finite_time = times_s[i]
+        side = 1 if value > hysteresis_m else -1 if value < -hysteresis_m else 0
+        if side == 0:
+            continue
+        if state != 0 and side != state:
+            crossing = _crossing(times_s, d, last_outside, i, rising=side > 0)
+            if crossing is not None and (
+                not crossings or crossing.time_s - crossings[-1].time_s >= min_interval_s
+            ):
+                crossings.append(crossing)
+        state, last_outside = side, i
+    return crossings
+
+
+def _crossing(times_s: np.ndarray, d: np.ndarray, start: int, stop: int,
+              rising: bool) -> Crossing | None:
+    window = slice(start, stop + 1)
+    t, y = times_s[window], d[window]
+    keep = np.isfinite(y)
+    t, y = t[keep], y[keep]
+    slope, intercept = np.polyfit(t - t[0], y, 1)
+    if slope == 0 or (slope > 0) != rising:
+        return None
+    time_s = t[0] - intercept / slope
+    time_s = float(np.clip(time_s, t[0], t[-1]))
+    swing = Side.LEFT if rising else Side.RIGHT
+    stance = Side.RIGHT if rising else Side.LEFT
+    return Crossing(time_s=time_s, swing=swing, stance=stance)

@@ -1,0 +1,42 @@
+"""Temporal smoothing that respects gaps: a zero-phase Butterworth low-pass applied to each run
+of consecutive finite samples on its own, so that no filter ever reaches across missing data.
+
+The paper filtered both systems' trajectories without naming the filter; 6 Hz is the usual
+low-pass cut-off for walking kinematics (Winter, Biomechanics and Motor Control of Human
+Movement), kept well below the 15 Hz Nyquist limit of a 30 Hz Kinect.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+CUTOFF_HZ = 6.0
+ORDER = 2
+# Shorter runs stay as they are: a filter's edge transients would be most of them.
+MIN_RUN_SAMPLES = 7
+
+
+def finite_runs(finite: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the runs of True in a 1-D boolean array."""
+    padded = np.concatenate([[False], np.asarray(finite, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[0::2], edges[1::2], strict=True))
+
+
+def lowpass(series: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ,
+            order: int = ORDER) -> np.ndarray:
+    """(n, ...) samples along axis 0, NaN where missing -> the same shape, filtered per run."""
+    series = np.asarray(series, dtype=np.float64)
+    if cutoff_hz >= rate_hz / 2:
+        raise ValueError(f"cut-off {cutoff_hz} Hz must be below half the rate {rate_hz} Hz")
+    sos = butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
+    flat = series.reshape(series.shape[0], -1)
+    out = flat.copy()
+    for column in range(flat.shape[1]):
+        for start, stop in finite_runs(np.isfinite(flat[:, column])):
+            if stop - start >= MIN_RUN_SAMPLES:
+                run = flat[start:stop, column]
+                out[start:stop, column] = sosfiltfilt(sos, run, padlen=min(3 * (2 * order + 1),
+                                                                           len(run) - 1))
+    return out.reshape(series.shape)

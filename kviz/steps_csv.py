@@ -1,0 +1,66 @@
+"""steps.csv (SPEC §2): one row per step, the columns of kviz.vocabulary.STEP_COLUMNS, empty
+cells where a value is undefined."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+from gait.steps import Step
+from kviz.errors import KvizError, file_error
+from kviz.vocabulary import STEP_COLUMNS, Side
+
+_FLOAT_COLUMNS = ("t_s", "step_length_m", "step_width_m", "step_time_s", "stride_length_m")
+
+
+def step_rows(steps: list[Step], recording: str = "", subject: str = "") -> list[dict]:
+    rows = []
+    for step in steps:
+        row = {"recording": recording, "subject": subject, "side": step.side.value,
+               "index": step.index}
+        for column in _FLOAT_COLUMNS:
+            value = getattr(step, column)
+            row[column] = "" if not math.isfinite(value) else f"{value:.6f}"
+        rows.append(row)
+    return rows
+
+
+def write_steps_csv(path: Path, rows: list[dict], *, replace: bool = False) -> Path:
+    path = Path(path)
+    if path.exists() and not replace:
+        raise file_error(path, "exists already; nothing was overwritten (use --force)")
+    temporary = path.with_name(f".{path.name}.tmp")
+    with open(temporary, "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=STEP_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    temporary.replace(path)
+    return path
+
+
+def read_steps_csv(path: Path) -> list[dict]:
+    """Rows with floats (NaN where empty), `index` as int and `side` as Side."""
+    path = Path(path)
+    try:
+        with open(path, newline="") as stream:
+            reader = csv.DictReader(stream)
+            missing = {"side", "index", "t_s"} - set(reader.fieldnames or ())
+            if missing:
+                raise file_error(path, f"not a steps.csv: missing columns {sorted(missing)}")
+            return [_parse_row(row, path, line) for line, row in enumerate(reader, start=2)]
+    except OSError as error:
+        raise file_error(path, f"unreadable ({error.strerror})") from None
+
+
+def _parse_row(row: dict, path: Path, line: int) -> dict:
+    try:
+        parsed = dict(row)
+        parsed["side"] = Side(row["side"])
+        parsed["index"] = int(row["index"])
+        for column in _FLOAT_COLUMNS:
+            if column in row:
+                parsed[column] = float(row[column]) if row[column] not in ("", None) else math.nan
+        return parsed
+    except ValueError as error:
+        raise KvizError(f"{path}:{line}: {error}") from None
