@@ -20,10 +20,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from kviz.vocabulary import Side
 
 from gait.events import Crossing
 from gait.walking_frame import WalkingFrame
+from kviz.vocabulary import Side
 
 # A step longer than this in time means a placement was missed (a gap, or out of view).
 MAX_STEP_TIME_S = 1.5

@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(commands)
     _add_import(commands)
     _add_inspect(commands)
+    _add_analyze(commands)
     return parser
 
 
@@ -85,6 +86,61 @@ def _add_inspect(commands) -> None:
     inspect.add_argument("--json", action="store_true", help="print the summary as JSON")
     inspect.add_argument("--no-verify", action="store_true", help="skip the sha256 check")
     inspect.set_defaults(run=_run_inspect)
+
+
+def _add_analyze(commands) -> None:
+    analyze = commands.add_parser(
+        "analyze",
+        help="fuse the skeletons of a recording and extract its steps",
+        description="Reads every sensor's skeletons from the recording's .rrd files, puts "
+        "them in the world frame (calibration.toml; identity for imported data), resamples "
+        "them onto one 30 Hz grid, fuses them, and finds the steps. Writes analysis.rrd "
+        "(open it with the sensor files) and steps.csv beside them.",
+    )
+    analyze.add_argument("recording", type=Path, metavar="RECORDING_DIR")
+    analyze.add_argument(
+        "--sensors", default="all", metavar="all|left|right|K1,K2",
+        help="which sensors to fuse: all, those left or right of the walking direction, or "
+        "a comma-separated list (default: all)",
+    )
+    analyze.add_argument("--fusion", choices=["paper", "robust"], default="robust",
+                         help="paper: equal-weight mean; robust: kviz's weighted fusion "
+                         "(default)")
+    analyze.add_argument("--keep-first-steps", action="store_true",
+                         help="keep the first left step and first right stride (the paper "
+                         "leaves them out as the acceleration phase)")
+    analyze.add_argument("--json", action="store_true", help="print the result as JSON")
+    analyze.add_argument("--force", action="store_true",
+                         help="replace an existing analysis.rrd and steps.csv")
+    analyze.add_argument("--dry-run", action="store_true", help="analyse, write nothing")
+    analyze.set_defaults(run=_run_analyze)
+
+
+def _run_analyze(args) -> int:
+    from gait.pipeline import AnalysisOptions, FusionMethod
+    from kviz.analysis import analyse_recording, write_outputs
+    from kviz.recording import Recording
+
+    sensors = args.sensors if args.sensors in ("all", "left", "right") else tuple(
+        s.strip() for s in args.sensors.split(",") if s.strip())
+    options = AnalysisOptions(
+        fusion=FusionMethod(args.fusion), sensors=sensors,
+        exclude_first_left_step=not args.keep_first_steps,
+        exclude_first_right_stride=not args.keep_first_steps,
+    )
+    report = analyse_recording(Recording.open(args.recording), options)
+    written = () if args.dry_run else write_outputs(report, replace=args.force)
+    if args.json:
+        print(json.dumps({**report.to_json(), "written": [str(p) for p in written]}, indent=2))
+        return 0
+    from kviz.report import print_analysis
+
+    print_analysis(report)
+    for warning in report.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    for path in written:
+        print(f"wrote {path}")
+    return 0
 
 
 def _run_import_gist(args) -> int:

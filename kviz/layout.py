@@ -86,19 +86,35 @@ def calib_icp(sensor_id: str) -> str:
     return f"calib/icp/{sensor_id}"
 
 
+# Ankle positions along the walking direction (time series), the crossings drawn on the same
+# plot, the events as text, per-step parameters as series, and a summary document.
+GAIT_ANKLES = "gait/ankles"
 GAIT_ANKLE_LEFT = "gait/ankles/left"
 GAIT_ANKLE_RIGHT = "gait/ankles/right"
-GAIT_CROSSINGS = "gait/crossings"
+GAIT_CROSSINGS = "gait/ankles/crossings"
+GAIT_EVENTS = "gait/events"
 GAIT_STEPS = "gait/steps"
+GAIT_SUMMARY = "gait/summary"
+# Foot placements and the step segments between them, on the floor of the 3D world.
+FOOT_PLACEMENTS = "world/gait/placements"
+STEP_SEGMENTS = "world/gait/steps"
+WALKING_DIRECTION = "world/gait/direction"
 
 
-def gait_step_parameter(parameter: str) -> str:
-    return f"{GAIT_STEPS}/{parameter}"
+def gait_step_parameter(parameter: str, side: str) -> str:
+    """e.g. gait/steps/step_length_m/L"""
+    return f"{GAIT_STEPS}/{parameter}/{side}"
 
 
 def sync_offset(sensor_id: str) -> str:
     sensor_number(sensor_id)
     return f"sync/offset/{sensor_id}"
+
+
+def sync_residual_offset(sensor_id: str) -> str:
+    """A sensor's clock offset as estimated from the skeletons themselves (analysis)."""
+    sensor_number(sensor_id)
+    return f"sync/residual_offset/{sensor_id}"
 
 
 def sync_rtt(sensor_id: str) -> str:

@@ -55,3 +55,28 @@ def sensor_table(sensors: list[dict]) -> Table:
             str(s.get("color_frames", 0)),
         )
     return table
+
+
+def print_analysis(report) -> None:
+    """The steps of one analysis as a table, and the walking speed."""
+    analysis = report.analysis
+    gait = analysis.gait
+    _console.print(
+        f"[bold]{report.recording.path}[/bold]  {analysis.options.fusion} fusion of "
+        f"{', '.join(analysis.used)}: {len(gait.crossings_)} crossings, {len(gait.steps_)} steps"
+    )
+    table = Table(box=None, pad_edge=False)
+    for name in ("side", "#", "t s", "step length m", "step width m", "step time s",
+                 "stride m"):
+        table.add_column(name, justify="right")
+    t0 = analysis.grid_s[0]
+    for step in gait.steps_:
+        table.add_row(step.side.value, str(step.index), f"{step.t_s - t0:.2f}",
+                      *(_cell(getattr(step, c)) for c in
+                        ("step_length_m", "step_width_m", "step_time_s", "stride_length_m")))
+    _console.print(table)
+    _console.print(f"walking speed {_cell(gait.walking_speed_m_s_)} m/s")
+
+
+def _cell(value: float) -> str:
+    return "-" if value != value else f"{value:.3f}"

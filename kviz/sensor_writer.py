@@ -29,7 +29,7 @@ from kviz.vocabulary import (
     sensor_number,
 )
 
-# One colour per sensor number, repeating after twelve; the fused skeleton is black-ish.
+# One colour per sensor number, repeating after twelve; the fused skeleton is white.
 _SENSOR_PALETTE_RGB = (
     (230, 25, 75), (60, 180, 75), (0, 130, 200), (245, 130, 48), (145, 30, 180), (70, 240, 240),
     (240, 50, 230), (210, 245, 60), (250, 190, 212), (0, 128, 128), (170, 110, 40), (128, 0, 0),
@@ -37,7 +37,7 @@ _SENSOR_PALETTE_RGB = (
 _BODY_PALETTE_RGB = (
     (255, 80, 80), (80, 255, 80), (80, 160, 255), (255, 220, 60), (255, 80, 255), (60, 255, 255),
 )
-_FUSED_RGB = (20, 20, 20)
+_FUSED_RGB = (245, 245, 245)  # the viewer background is dark
 _REFERENCE_RGB = (255, 215, 0)
 JPEG_QUALITY = 90
 

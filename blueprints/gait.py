@@ -1,0 +1,32 @@
+"""The gait blueprint: the fused skeleton and foot placements in the world, the ankles along
+the walking direction with their crossings, per-step parameters, and the summary."""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+from kviz import layout
+
+
+def gait_blueprint(sensor_ids: list[str]) -> rrb.Blueprint:
+    world = rrb.Spatial3DView(
+        name="world: sensors, fused skeleton, foot placements",
+        origin=layout.WORLD,
+        contents=["+ /world/**", *[f"+ /{layout.sensor(s)}/**" for s in sensor_ids]],
+    )
+    ankles = rrb.TimeSeriesView(name="ankles along the walking direction (m)",
+                                origin=layout.GAIT_ANKLES)
+    step_views = [
+        rrb.TimeSeriesView(name=parameter, origin=f"{layout.GAIT_STEPS}/{parameter}")
+        for parameter in ("step_length_m", "step_width_m", "step_time_s", "stride_length_m")
+    ]
+    summary = rrb.TextDocumentView(name="summary", origin=layout.GAIT_SUMMARY)
+    events = rrb.TextLogView(name="events", origin=layout.GAIT_EVENTS)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(world, ankles, row_shares=[3, 2]),
+            rrb.Vertical(rrb.Grid(*step_views), rrb.Tabs(summary, events), row_shares=[3, 2]),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )

@@ -1,0 +1,120 @@
+"""`kviz analyze`: a recording's gait analysis, read from its `.rrd` files and written back as
+`analysis.rrd` (same recording id) and `steps.csv`."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from blueprints.gait import gait_blueprint
+from gait.pipeline import (
+    AnalysisError,
+    AnalysisOptions,
+    GaitAnalysis,
+    analyse,
+    pelvis_disagreement_m,
+)
+from gait.steps import Step
+from kviz.analysis_log import write_analysis_rrd
+from kviz.errors import KvizError, file_error
+from kviz.recording import Recording
+from kviz.steps_csv import step_rows, write_steps_csv
+
+ANALYSIS_NAME = "analysis.rrd"
+STEPS_NAME = "steps.csv"
+# Sensors that both see the pelvis yet disagree by more than this are not in one frame.
+FRAME_DISAGREEMENT_WARN_M = 0.3
+
+
+@dataclass(frozen=True)
+class AnalysisReport:
+    recording: Recording
+    analysis: GaitAnalysis
+    warnings: tuple[str, ...]
+
+    @property
+    def steps(self) -> list[Step]:
+        return self.analysis.gait.steps_
+
+    def to_json(self) -> dict:
+        gait = self.analysis.gait
+        return {
+            "recording": self.recording.name,
+            "path": str(self.recording.path),
+            "fusion": str(self.analysis.options.fusion),
+            "sensors": list(self.analysis.used),
+            "sides": self.analysis.sides,
+            "walking_speed_m_s": _finite_or_none(gait.walking_speed_m_s_),
+            "n_crossings": len(gait.crossings_),
+            "steps": step_rows(self.steps, self.recording.name,
+                               self.recording.manifest.subject or ""),
+            "warnings": list(self.warnings),
+        }
+
+
+def analyse_recording(recording: Recording, options: AnalysisOptions) -> AnalysisReport:
+    warnings = []
+    if not recording.complete:
+        warnings.append(f"recording state is {recording.manifest.state.value}, not complete")
+    try:
+        analysis = analyse(recording.sensor_skeletons(), options)
+    except AnalysisError as error:
+        raise KvizError(f"{recording.path}: {error}") from None
+    for (a, b), distance_m in pelvis_disagreement_m(analysis).items():
+        if distance_m > FRAME_DISAGREEMENT_WARN_M:
+            warnings.append(f"{a} and {b} disagree by {distance_m:.2f} m on the pelvis: "
+                            "not in one frame? (fuse them separately with --sensors)")
+    return AnalysisReport(recording, analysis, tuple(warnings))
+
+
+def write_outputs(report: AnalysisReport, *, replace: bool = False) -> tuple[Path, Path]:
+    recording = report.recording
+    rrd_path = recording.path / ANALYSIS_NAME
+    csv_path = recording.path / STEPS_NAME
+    for path in (rrd_path, csv_path):
+        if path.exists() and not replace:
+            raise file_error(path, "exists already; nothing was overwritten (use --force)")
+    temporary = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
+    write_analysis_rrd(
+        temporary, recording.manifest.recording_id, recording.name, report.analysis,
+        summary_markdown(report), residual_offsets_s=dict(report.analysis.options.clock_offsets_s),
+        blueprint=gait_blueprint(list(report.analysis.sensor_ids)),
+    )
+    temporary.replace(rrd_path)
+    write_steps_csv(csv_path, step_rows(report.steps, recording.name,
+                                        recording.manifest.subject or ""), replace=replace)
+    return rrd_path, csv_path
+
+
+def summary_markdown(report: AnalysisReport) -> str:
+    analysis = report.analysis
+    gait = analysis.gait
+    lines = [
+        f"# {report.recording.name}",
+        "",
+        f"- fusion: **{analysis.options.fusion}** of {', '.join(analysis.used)}",
+        f"- crossings: {len(gait.crossings_)}, steps: {len(gait.steps_)}",
+        f"- walking speed: {_fmt(gait.walking_speed_m_s_, 3)} m/s",
+        "",
+        "| side | # | t (s) | step length (m) | step width (m) | step time (s) | stride (m) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    t0 = analysis.grid_s[0]
+    for step in gait.steps_:
+        lines.append(
+            f"| {step.side.value} | {step.index} | {step.t_s - t0:.2f} | "
+            f"{_fmt(step.step_length_m, 3)} | {_fmt(step.step_width_m, 3)} | "
+            f"{_fmt(step.step_time_s, 3)} | {_fmt(step.stride_length_m, 3)} |"
+        )
+    for warning in report.warnings:
+        lines += ["", f"> warning: {warning}"]
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(value: float, digits: int) -> str:
+    return "" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None

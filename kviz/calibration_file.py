@@ -1,0 +1,86 @@
+"""calibration.toml (SPEC §2): world_from_sensor per sensor, and how the world was fixed.
+
+    world = "marker 1"
+    [sensors.K1]
+    world_from_sensor = [[...4 rows...]]   # metres; maps sensor-frame points to the world
+    path = ["K1", "M1"]
+    marker_rmse_m = 0.002
+    icp_rmse_m = 0.004
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from kviz.errors import file_error
+from kviz.store import CALIBRATION_DIR
+from kviz.vocabulary import is_sensor_id
+
+CALIBRATION_NAME = "calibration.toml"
+_ROTATION_TOLERANCE = 1e-4
+
+
+@dataclass(frozen=True)
+class SensorCalibration:
+    world_from_sensor: np.ndarray  # (4, 4)
+    quality: dict = field(default_factory=dict)  # path, marker_rmse_m, icp_rmse_m, ...
+
+
+@dataclass(frozen=True)
+class Calibration:
+    world: str
+    sensors: dict[str, SensorCalibration]
+    source: Path | None = None
+
+    def world_from_sensor(self, sensor_id: str) -> np.ndarray:
+        if sensor_id not in self.sensors:
+            where = self.source or "calibration"
+            raise file_error(where, f"no world_from_sensor for sensor {sensor_id}")
+        return self.sensors[sensor_id].world_from_sensor
+
+
+def identity_calibration(sensor_ids, world: str) -> Calibration:
+    """For recordings whose skeletons are already in one common frame (imported data)."""
+    return Calibration(world=world, sensors={s: SensorCalibration(np.eye(4)) for s in sensor_ids})
+
+
+def calibration_path(session_dir: Path) -> Path:
+    return Path(session_dir) / CALIBRATION_DIR / CALIBRATION_NAME
+
+
+def read_calibration(path: Path) -> Calibration:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise file_error(path, "missing: calibrate the session first (kviz calibrate)") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise file_error(path, f"not valid TOML ({error})") from None
+    sensors = {}
+    for sensor_id, table in dict(data.get("sensors", {})).items():
+        if not is_sensor_id(sensor_id):
+            raise file_error(path, f"bad sensor id {sensor_id!r}")
+        matrix = _rigid_matrix(table.get("world_from_sensor"), path, sensor_id)
+        quality = {k: v for k, v in table.items() if k != "world_from_sensor"}
+        sensors[sensor_id] = SensorCalibration(matrix, quality)
+    if not sensors:
+        raise file_error(path, "no [sensors.<id>] tables")
+    return Calibration(world=str(data.get("world", "")), sensors=sensors, source=path)
+
+
+def _rigid_matrix(value, path: Path, sensor_id: str) -> np.ndarray:
+    try:
+        matrix = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        matrix = np.zeros(0)
+    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+        raise file_error(path, f"sensor {sensor_id}: world_from_sensor is not a 4x4 matrix")
+    rotation = matrix[:3, :3]
+    if (not np.allclose(rotation @ rotation.T, np.eye(3), atol=_ROTATION_TOLERANCE)
+            or np.linalg.det(rotation) < 0 or not np.allclose(matrix[3], [0, 0, 0, 1])):
+        raise file_error(path, f"sensor {sensor_id}: world_from_sensor is not a rigid transform")
+    return matrix
