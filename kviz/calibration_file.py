@@ -84,3 +84,38 @@ def _rigid_matrix(value, path: Path, sensor_id: str) -> np.ndarray:
             or np.linalg.det(rotation) < 0 or not np.allclose(matrix[3], [0, 0, 0, 1])):
         raise file_error(path, f"sensor {sensor_id}: world_from_sensor is not a rigid transform")
     return matrix
+
+
+def calibration_toml(calibration: Calibration) -> str:
+    """The TOML text of a calibration (tomllib reads, it does not write)."""
+    lines = [f"world = {_toml_value(calibration.world)}", ""]
+    for sensor_id, sensor in calibration.sensors.items():
+        rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
+                         for row in sensor.world_from_sensor)
+        lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = [{rows}]"]
+        lines += [f"{key} = {_toml_value(value)}" for key, value in sensor.quality.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def write_calibration(path: Path, calibration: Calibration, *, replace: bool = False) -> Path:
+    path = Path(path)
+    if path.exists() and not replace:
+        raise file_error(path, "exists already; nothing was overwritten")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(calibration_toml(calibration))
+    temporary.replace(path)
+    return path
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
