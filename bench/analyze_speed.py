@@ -19,15 +19,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from tests.test_pipeline import observe, pose  # noqa: E402
-from tests.synthetic_walk import walk  # noqa: E402
-
-from kviz.analysis import analyse_recording  # noqa: E402
-from kviz.calibration_file import Calibration, SensorCalibration, write_calibration  # noqa: E402
-from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest  # noqa: E402
-from kviz.recording import Recording  # noqa: E402
-from kviz.sensor_writer import SensorRrdWriter  # noqa: E402
-from gait.pipeline import AnalysisOptions, FusionMethod  # noqa: E402
+from gait.pipeline import AnalysisOptions, FusionMethod
+from kviz.analysis import analyse_recording
+from kviz.calibration_file import Calibration, SensorCalibration, write_calibration
+from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest
+from kviz.recording import Recording
+from kviz.sensor_writer import SensorRrdWriter
+from tests.synthetic_walk import walk
+from tests.test_pipeline import observe, pose
 
 KVIZ = Path(sys.executable).parent / "kviz"
 

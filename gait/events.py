@@ -31,6 +31,8 @@ class Crossing:
     time_s: float
     swing: Side  # the foot that passes the other
     stance: Side  # the foot on the ground, whose placement this crossing marks
+    after_gap: bool = False  # the first crossing after the feet were lost: crossings may be
+    # missing before it, so no step may end here
 
 
 def ankle_crossings(
@@ -50,27 +52,30 @@ def ankle_crossings(
     state = 0  # -1 below the band, +1 above, 0 unknown
     last_outside = -1  # index of the last sample outside the band on the current side
     last_finite_time = -np.inf
+    lost = False  # the feet were out of sight since the last crossing
     for i, value in enumerate(d):
         if not np.isfinite(value):
             continue
         if times_s[i] - last_finite_time > max_missing_s:
             state = 0
+            lost = bool(crossings)
         last_finite_time = times_s[i]
         side = 1 if value > hysteresis_m else -1 if value < -hysteresis_m else 0
         if side == 0:
             continue
         if state != 0 and side != state:
-            crossing = _crossing(times_s, d, last_outside, i, rising=side > 0)
+            crossing = _crossing(times_s, d, last_outside, i, rising=side > 0, after_gap=lost)
             if crossing is not None and (
                 not crossings or crossing.time_s - crossings[-1].time_s >= min_interval_s
             ):
                 crossings.append(crossing)
+                lost = False
         state, last_outside = side, i
     return crossings
 
 
 def _crossing(times_s: np.ndarray, d: np.ndarray, start: int, stop: int,
-              rising: bool) -> Crossing | None:
+              rising: bool, after_gap: bool) -> Crossing | None:
     window = slice(start, stop + 1)
     t, y = times_s[window], d[window]
     keep = np.isfinite(y)
@@ -82,4 +87,4 @@ def _crossing(times_s: np.ndarray, d: np.ndarray, start: int, stop: int,
     time_s = float(np.clip(time_s, t[0], t[-1]))
     swing = Side.LEFT if rising else Side.RIGHT
     stance = Side.RIGHT if rising else Side.LEFT
-    return Crossing(time_s=time_s, swing=swing, stance=stance)
+    return Crossing(time_s=time_s, swing=swing, stance=stance, after_gap=after_gap)

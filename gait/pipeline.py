@@ -1,7 +1,8 @@
 """The gait analysis of one recording, pure: per-sensor skeletons in, fused skeleton and steps out.
 
-    per sensor: sensor frame -> world (world_from_sensor) -> 30 Hz grid (Tracked, and
-                Inferred kept apart) -> [residual clock offsets removed]
+    per sensor: sensor frame -> world (world_from_sensor) -> tracking artefacts dropped
+                (gait/artefacts.py) -> 30 Hz grid (Tracked, and Inferred kept apart)
+                -> [residual clock offsets removed]
     -> sensor subset (all / left / right of the walking direction / a list)
     -> fusion (paper: equal-weight mean; robust: kviz's weighted, outlier-rejecting mean)
     -> low-pass on gap-free runs -> walking frame -> crossings -> placements -> steps
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from gait.artefacts import artefact_mask
 from gait.extract import GaitExtractor
 from gait.fusion import RobustFusion, fuse_mean
 from gait.resample import GRID_RATE_HZ, MAX_GAP_S, resample, time_grid
@@ -45,6 +47,7 @@ class AnalysisOptions:
     max_gap_s: float = MAX_GAP_S
     cutoff_hz: float = CUTOFF_HZ
     clock_offsets_s: dict[str, float] = field(default_factory=dict)  # subtracted per sensor
+    reject_artefacts: bool = True  # jumps and merged legs (gait/artefacts.py)
     exclude_first_left_step: bool = True
     exclude_first_right_stride: bool = True
 
@@ -78,10 +81,14 @@ def on_grid(sensor: SensorSkeletons, grid_s: np.ndarray, options: AnalysisOption
     """World-frame Tracked and Inferred joints of one sensor on the grid."""
     world = to_world(sensor.positions_m, sensor.world_from_sensor)
     times_s = sensor.times_s - options.clock_offsets_s.get(sensor.sensor_id, 0.0)
-    tracked = resample(times_s, world, sensor.states == TrackingState.TRACKED, grid_s,
-                       options.max_gap_s)
-    inferred = resample(times_s, world, sensor.states == TrackingState.INFERRED, grid_s,
-                        options.max_gap_s)
+    is_tracked = sensor.states == TrackingState.TRACKED
+    is_inferred = sensor.states == TrackingState.INFERRED
+    if options.reject_artefacts:
+        keep = ~artefact_mask(times_s, world, (is_tracked | is_inferred)
+                              & np.isfinite(world).all(axis=-1))
+        is_tracked, is_inferred = is_tracked & keep, is_inferred & keep
+    tracked = resample(times_s, world, is_tracked, grid_s, options.max_gap_s)
+    inferred = resample(times_s, world, is_inferred, grid_s, options.max_gap_s)
     return tracked, inferred
 
 

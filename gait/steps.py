@@ -34,6 +34,7 @@ class FootPlacement:
     side: Side
     time_s: float
     position_m: np.ndarray  # (3,) world frame, NaN if the ankle was missing
+    after_gap: bool = False  # placements may be missing just before this one
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,8 @@ def foot_placements(
         samples = ankle[window]
         samples = samples[np.isfinite(samples).all(axis=1)]
         position = np.median(samples, axis=0) if len(samples) else np.full(3, np.nan)
-        placements.append(FootPlacement(crossing.stance, crossing.time_s, position))
+        placements.append(FootPlacement(crossing.stance, crossing.time_s, position,
+                                        crossing.after_gap))
     return placements
 
 
@@ -86,11 +88,11 @@ def steps_from_placements(
     for k in range(1, len(placements)):
         current, previous = placements[k], placements[k - 1]
         step_time_s = current.time_s - previous.time_s
-        if current.side == previous.side or step_time_s > MAX_STEP_TIME_S:
-            continue  # a placement in between was missed: no step here
+        if current.side == previous.side or step_time_s > MAX_STEP_TIME_S or current.after_gap:
+            continue  # a placement in between may be missing: no step here
         delta = current.position_m - previous.position_m
         stride = np.nan
-        if k >= 2 and placements[k - 2].side == current.side and (
+        if k >= 2 and placements[k - 2].side == current.side and not previous.after_gap and (
             current.time_s - placements[k - 2].time_s <= 2 * MAX_STEP_TIME_S
         ):
             stride = float((current.position_m - placements[k - 2].position_m) @ frame.progression)

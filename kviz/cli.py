@@ -9,6 +9,7 @@ from pathlib import Path
 
 from kviz import __version__
 from kviz.errors import KvizError
+from kviz.reference_command import add_reference_parser
 
 EXIT_BAD_INPUT = 2
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_import(commands)
     _add_inspect(commands)
     _add_analyze(commands)
+    add_reference_parser(commands)
     return parser
 
 
