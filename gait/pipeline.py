@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -20,6 +20,7 @@ from gait.extract import GaitExtractor
 from gait.fusion import RobustFusion, fuse_mean
 from gait.resample import GRID_RATE_HZ, MAX_GAP_S, resample, time_grid
 from gait.smoothing import CUTOFF_HZ, lowpass
+from gait.time_offsets import SensorOffsets
 from gait.walking_frame import WalkingFrame, walking_frame
 from kviz.vocabulary import Joint, TrackingState
 
@@ -27,6 +28,14 @@ from kviz.vocabulary import Joint, TrackingState
 class FusionMethod(enum.StrEnum):
     PAPER = "paper"
     ROBUST = "robust"
+
+
+class ResidualOffsets(enum.StrEnum):
+    """What to do with the clock offsets the skeletons themselves reveal (gait/time_offsets)."""
+
+    IGNORE = "ignore"  # neither estimate nor correct
+    ESTIMATE = "estimate"  # estimate and report them, change nothing
+    CORRECT = "correct"  # estimate them and subtract them from each sensor's times
 
 
 @dataclass(frozen=True)
@@ -47,6 +56,7 @@ class AnalysisOptions:
     max_gap_s: float = MAX_GAP_S
     cutoff_hz: float = CUTOFF_HZ
     clock_offsets_s: dict[str, float] = field(default_factory=dict)  # subtracted per sensor
+    residual_offsets: ResidualOffsets = ResidualOffsets.ESTIMATE
     reject_artefacts: bool = True  # jumps and merged legs (gait/artefacts.py)
     exclude_first_left_step: bool = True
     exclude_first_right_stride: bool = True
@@ -66,6 +76,8 @@ class GaitAnalysis:
     frame: WalkingFrame
     gait: GaitExtractor
     options: AnalysisOptions
+    offsets: SensorOffsets | None  # the residual offsets estimated, if asked
+    applied_offsets_s: dict[str, float]  # subtracted from each sensor's times
 
 
 class AnalysisError(ValueError):
@@ -99,12 +111,17 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
     t_first = min(float(s.times_s[0]) for s in sensors if len(s.times_s))
     t_last = max(float(s.times_s[-1]) for s in sensors if len(s.times_s))
     grid_s = time_grid(t_first, t_last, options.rate_hz)
-    grids = [on_grid(s, grid_s, options) for s in sensors]
-    tracked = np.stack([g[0] for g in grids])
-    inferred = np.stack([g[1] for g in grids])
     ids = tuple(s.sensor_id for s in sensors)
+    tracked, inferred = _on_grid_all(sensors, grid_s, options.clock_offsets_s, options)
     # The walking direction comes from every sensor's pelvis: it decides left and right.
     frame = walking_frame(fuse_mean(tracked)[:, Joint.SPINE_BASE])
+    offsets, applied = None, dict(options.clock_offsets_s)
+    if ResidualOffsets(options.residual_offsets) is not ResidualOffsets.IGNORE:
+        offsets = SensorOffsets().fit(ids, [grid_s] * len(ids), list(tracked), frame)
+    if ResidualOffsets(options.residual_offsets) is ResidualOffsets.CORRECT:
+        estimated = {s: offsets.offset_s(s) for s in ids if np.isfinite(offsets.offset_s(s))}
+        applied = {s: applied.get(s, 0.0) + estimated.get(s, 0.0) for s in ids}
+        tracked, inferred = _on_grid_all(sensors, grid_s, applied, options)
     sides = _sides(sensors, tracked, frame)
     used = _subset(ids, sides, options.sensors)
     index = [ids.index(s) for s in used]
@@ -120,8 +137,14 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
         grid_s=grid_s, sensor_ids=ids, used=used,
         world_from_sensor=np.stack([s.world_from_sensor for s in sensors]), sides=sides,
         world_tracked_m=tracked, world_inferred_m=inferred, fused_m=fused, weights=weights,
-        frame=frame, gait=gait, options=options,
+        frame=frame, gait=gait, options=options, offsets=offsets, applied_offsets_s=applied,
     )
+
+
+def _on_grid_all(sensors, grid_s, clock_offsets_s, options):
+    shifted = replace(options, clock_offsets_s=dict(clock_offsets_s))
+    grids = [on_grid(s, grid_s, shifted) for s in sensors]
+    return np.stack([g[0] for g in grids]), np.stack([g[1] for g in grids])
 
 
 def _fuse(options, tracked, inferred, sensors, frame):

@@ -47,6 +47,7 @@ class AnalysisReport:
             "sides": self.analysis.sides,
             "walking_speed_m_s": _finite_or_none(gait.walking_speed_m_s_),
             "n_crossings": len(gait.crossings_),
+            "residual_offsets": offsets_json(self.analysis),
             "steps": step_rows(self.steps, self.recording.name,
                                self.recording.manifest.subject or ""),
             "warnings": list(self.warnings),
@@ -78,13 +79,39 @@ def write_outputs(report: AnalysisReport, *, replace: bool = False) -> tuple[Pat
     temporary = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
     write_analysis_rrd(
         temporary, recording.manifest.recording_id, recording.name, report.analysis,
-        summary_markdown(report), residual_offsets_s=dict(report.analysis.options.clock_offsets_s),
+        summary_markdown(report), residual_offsets_s=estimated_offsets_s(report.analysis),
         blueprint=gait_blueprint(list(report.analysis.sensor_ids)),
     )
     temporary.replace(rrd_path)
     write_steps_csv(csv_path, step_rows(report.steps, recording.name,
                                         recording.manifest.subject or ""), replace=replace)
     return rrd_path, csv_path
+
+
+def estimated_offsets_s(analysis: GaitAnalysis) -> dict[str, float]:
+    """Sensor -> residual clock offset estimated from the skeletons (finite ones only)."""
+    if analysis.offsets is None:
+        return {}
+    return {s: analysis.offsets.offset_s(s) for s in analysis.sensor_ids
+            if math.isfinite(analysis.offsets.offset_s(s))}
+
+
+def offsets_json(analysis: GaitAnalysis) -> dict | None:
+    if analysis.offsets is None:
+        return None
+    offsets = analysis.offsets
+    return {
+        "convention": "t_sensor = t_common + offset_s; pair offset_s = t_b - t_a",
+        "sensors": {s: _finite_or_none(offsets.offset_s(s)) for s in analysis.sensor_ids},
+        "groups": {s: int(g) for s, g in zip(analysis.sensor_ids, offsets.groups_, strict=True)},
+        "pairs": [
+            {"a": p.sensor_a, "b": p.sensor_b, "offset_s": _finite_or_none(p.offset_s),
+             "overlap_s": p.overlap_s, "correlation": _finite_or_none(p.correlation),
+             "refused": p.reason or None}
+            for p in offsets.pairs_ if p.estimated or p.overlap_s > 0
+        ],
+        "applied_s": analysis.applied_offsets_s,
+    }
 
 
 def summary_markdown(report: AnalysisReport) -> str:
@@ -107,6 +134,11 @@ def summary_markdown(report: AnalysisReport) -> str:
             f"{_fmt(step.step_length_m, 3)} | {_fmt(step.step_width_m, 3)} | "
             f"{_fmt(step.step_time_s, 3)} | {_fmt(step.stride_length_m, 3)} |"
         )
+    offsets = estimated_offsets_s(analysis)
+    if offsets:
+        applied = "subtracted" if analysis.applied_offsets_s else "not corrected"
+        lines += ["", f"Residual clock offsets from the skeletons ({applied}):", ""]
+        lines += [f"- {s}: {1000 * o:+.1f} ms" for s, o in offsets.items()]
     for warning in report.warnings:
         lines += ["", f"> warning: {warning}"]
     return "\n".join(lines) + "\n"

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from gait.pipeline import AnalysisOptions, FusionMethod
+from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets
 from kviz.analysis import AnalysisReport, analyse_recording, write_outputs
 from kviz.recording import Recording
 from kviz.steps_csv import step_rows
@@ -40,7 +40,8 @@ def find_recordings(root: str | Path) -> list[Path]:
 
 def analyse(recording: Recording | str | Path, *, fusion: str = "robust",
             sensors: str | tuple[str, ...] = "all", keep_first_steps: bool = False,
-            clock_offsets_s: dict[str, float] | None = None, write: bool = False,
+            clock_offsets_s: dict[str, float] | None = None, offsets: str = "estimate",
+            write: bool = False,
             replace: bool = False) -> AnalysisReport:
     if not isinstance(recording, Recording):
         recording = open_recording(recording)
@@ -49,6 +50,7 @@ def analyse(recording: Recording | str | Path, *, fusion: str = "robust",
         exclude_first_left_step=not keep_first_steps,
         exclude_first_right_stride=not keep_first_steps,
         clock_offsets_s=dict(clock_offsets_s or {}),
+        residual_offsets=ResidualOffsets(offsets),
     )
     report = analyse_recording(recording, options)
     if write:

@@ -108,6 +108,10 @@ def _add_analyze(commands) -> None:
     analyze.add_argument("--fusion", choices=["paper", "robust"], default="robust",
                          help="paper: equal-weight mean; robust: kviz's weighted fusion "
                          "(default)")
+    analyze.add_argument(
+        "--offsets", choices=["ignore", "estimate", "correct"], default="estimate",
+        help="residual clock offsets between sensors, found from their skeletons: report "
+        "them (estimate, default), subtract them (correct), or skip the estimate (ignore)")
     analyze.add_argument("--keep-first-steps", action="store_true",
                          help="keep the first left step and first right stride (the paper "
                          "leaves them out as the acceleration phase)")
@@ -119,7 +123,7 @@ def _add_analyze(commands) -> None:
 
 
 def _run_analyze(args) -> int:
-    from gait.pipeline import AnalysisOptions, FusionMethod
+    from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets
     from kviz.analysis import analyse_recording, write_outputs
     from kviz.recording import Recording
 
@@ -127,6 +131,7 @@ def _run_analyze(args) -> int:
         s.strip() for s in args.sensors.split(",") if s.strip())
     options = AnalysisOptions(
         fusion=FusionMethod(args.fusion), sensors=sensors,
+        residual_offsets=ResidualOffsets(args.offsets),
         exclude_first_left_step=not args.keep_first_steps,
         exclude_first_right_stride=not args.keep_first_steps,
     )

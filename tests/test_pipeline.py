@@ -108,6 +108,29 @@ def test_clock_offsets_are_subtracted(rig):
                                [s.t_s for s in reference.gait.steps_], atol=0.01)
 
 
+def test_residual_offsets_are_found_and_corrected(rig):
+    _, poses, observed = rig
+    shifted = dict(observed)
+    times, joints, states = observed["K3"]
+    shifted["K3"] = (times + 0.2, joints, states)
+    sensors = [SensorSkeletons(s, *shifted[s], poses[s]) for s in poses]
+    estimated = analyse(sensors, AnalysisOptions(fusion=FusionMethod.PAPER))
+    offsets = estimated.offsets
+    # zero mean over the four sensors: K3 at +0.15 s, the others at -0.05 s
+    assert offsets.offset_s("K3") - offsets.offset_s("K1") == pytest.approx(0.2, abs=0.01)
+    assert estimated.applied_offsets_s == {}
+    corrected = analyse(sensors, AnalysisOptions(fusion=FusionMethod.PAPER,
+                                                 residual_offsets="correct"))
+    reference = analyse(sensors_of(rig), AnalysisOptions(fusion=FusionMethod.PAPER))
+    assert corrected.applied_offsets_s["K3"] == pytest.approx(0.15, abs=0.01)
+    np.testing.assert_allclose([s.step_time_s for s in corrected.gait.steps_],
+                               [s.step_time_s for s in reference.gait.steps_], atol=0.01)
+    # uncorrected, K3's late clock garbles the steps where K1-K3 overlap
+    assert len(estimated.gait.steps_) != len(reference.gait.steps_) or not np.allclose(
+        [s.step_time_s for s in estimated.gait.steps_],
+        [s.step_time_s for s in reference.gait.steps_], atol=0.01)
+
+
 def write_rig_recording(rig_data, session: Path) -> Path:
     _, poses, observed = rig_data
     recording = session / "walk01"
