@@ -28,6 +28,9 @@ WORLD = "world"
 SENSORS = "world/sensors"
 MARKERS = "world/markers"
 FUSED_SKELETON = "world/fused/skeleton"
+# Simulated sessions: what really happened, beside what the sensors reported.
+TRUTH_SKELETON = "world/truth/skeleton"
+TRUTH_PLACEMENTS = "world/truth/placements"
 REFERENCE_MARKERS = "world/reference/markers"
 
 
