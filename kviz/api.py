@@ -28,9 +28,11 @@ from kviz.vocabulary import STEP_COLUMNS
 __all__ = ["analyse", "analyse_study", "find_recordings", "open_recording", "steps_frame"]
 
 
-def open_recording(path: str | Path, *, verify: bool = True) -> Recording:
-    """A recording folder of the store, its files checked against the manifest."""
-    return Recording.open(path, verify=verify)
+def open_recording(path: str | Path, *, verify: bool = True,
+                   calibration_file: str | Path | None = None) -> Recording:
+    """A recording folder of the store, its files checked against the manifest; world poses
+    from the session's calibration.toml unless another file is given."""
+    return Recording.open(path, verify=verify, calibration_file=calibration_file)
 
 
 def find_recordings(root: str | Path) -> list[Path]:

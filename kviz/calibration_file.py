@@ -88,12 +88,12 @@ def _rigid_matrix(value, path: Path, sensor_id: str) -> np.ndarray:
 
 def calibration_toml(calibration: Calibration) -> str:
     """The TOML text of a calibration (tomllib reads, it does not write)."""
-    lines = [f"world = {_toml_value(calibration.world)}", ""]
+    lines = [f"world = {toml_value(calibration.world)}", ""]
     for sensor_id, sensor in calibration.sensors.items():
         rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
                          for row in sensor.world_from_sensor)
         lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = [{rows}]"]
-        lines += [f"{key} = {_toml_value(value)}" for key, value in sensor.quality.items()]
+        lines += [f"{key} = {toml_value(value)}" for key, value in sensor.quality.items()]
         lines.append("")
     return "\n".join(lines)
 
@@ -109,7 +109,7 @@ def write_calibration(path: Path, calibration: Calibration, *, replace: bool = F
     return path
 
 
-def _toml_value(value) -> str:
+def toml_value(value) -> str:
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, bool):
@@ -117,5 +117,5 @@ def _toml_value(value) -> str:
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
     raise TypeError(f"cannot write {type(value).__name__} to TOML")

@@ -42,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_inspect(commands)
     _add_analyze(commands)
     add_reference_parser(commands)
+    _add_sim(commands)
     return parser
 
 
@@ -112,6 +113,10 @@ def _add_analyze(commands) -> None:
         "--offsets", choices=["ignore", "estimate", "correct"], default="estimate",
         help="residual clock offsets between sensors, found from their skeletons: report "
         "them (estimate, default), subtract them (correct), or skip the estimate (ignore)")
+    analyze.add_argument(
+        "--calibration", type=Path, metavar="TOML",
+        help="world_from_sensor from this file instead of the session's calibration.toml "
+        "(e.g. a simulated session's truth/rig.toml)")
     analyze.add_argument("--keep-first-steps", action="store_true",
                          help="keep the first left step and first right stride (the paper "
                          "leaves them out as the acceleration phase)")
@@ -135,7 +140,8 @@ def _run_analyze(args) -> int:
         exclude_first_left_step=not args.keep_first_steps,
         exclude_first_right_stride=not args.keep_first_steps,
     )
-    report = analyse_recording(Recording.open(args.recording), options)
+    recording = Recording.open(args.recording, calibration_file=args.calibration)
+    report = analyse_recording(recording, options)
     written = () if args.dry_run else write_outputs(report, replace=args.force)
     if args.json:
         print(json.dumps({**report.to_json(), "written": [str(p) for p in written]}, indent=2))
@@ -147,6 +153,41 @@ def _run_analyze(args) -> int:
         print(f"warning: {warning}", file=sys.stderr)
     for path in written:
         print(f"wrote {path}")
+    return 0
+
+
+def _add_sim(commands) -> None:
+    sim = commands.add_parser(
+        "sim",
+        help="simulate a session of a Kinect v2 rig, with ground truth",
+        description="Writes a complete session in the store layout from a simulated rig: "
+        "calibration captures, one recording per walk, and truth/ (rig, steps, a VICON-like "
+        "C3D). The scenario schema is in docs/simulator.md.",
+    )
+    sim.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
+    sim.add_argument("--out", type=Path, required=True, metavar="SESSION_DIR",
+                     help="the session folder to create (must not exist, or be empty)")
+    sim.add_argument("--json", action="store_true", help="print what was written as JSON")
+    sim.set_defaults(run=_run_sim)
+
+
+def _run_sim(args) -> int:
+    from capture.sim.scenario import load_scenario
+    from kviz.progress import progress_bar
+    from kviz.sim_session import simulate
+
+    scenario = load_scenario(args.scenario)
+    steps = len(scenario.sensors) + len(scenario.subjects) * (
+        scenario.recordings.trials_per_subject)
+    with progress_bar(steps, "simulating") as advance:
+        result = simulate(scenario, args.out, on_step=lambda _what: advance())
+    if args.json:
+        print(json.dumps({"session": str(result.session_dir),
+                          "recordings": [str(p) for p in result.recordings],
+                          "calibration": [str(p) for p in result.calibration_files]}, indent=2))
+    else:
+        print(f"{result.session_dir}: {len(result.calibration_files)} calibration captures, "
+              f"{len(result.recordings)} recordings, truth/")
     return 0
 
 

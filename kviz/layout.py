@@ -131,6 +131,7 @@ def sync_rtt(sensor_id: str) -> str:
 # sensor has the same colour in every file; the fused skeleton and the mocap have their own.
 FUSED_CLASS_ID = 100
 REFERENCE_CLASS_ID = 101
+TRUTH_CLASS_ID = 102
 
 
 def skeleton_class_id(sensor_id: str) -> int:

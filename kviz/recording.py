@@ -22,14 +22,17 @@ from kviz.sensor_reader import SkeletonStream, read_skeletons
 class Recording:
     path: Path
     manifest: Manifest
+    calibration_file: Path | None = None  # instead of the session's calibration.toml
 
     @classmethod
-    def open(cls, path: str | Path, *, verify: bool = True) -> Recording:
+    def open(cls, path: str | Path, *, verify: bool = True,
+             calibration_file: str | Path | None = None) -> Recording:
         path = Path(path)
         manifest = read_manifest(path)
         if verify:
             verify_files(path, manifest)
-        return cls(path=path, manifest=manifest)
+        return cls(path=path, manifest=manifest,
+                   calibration_file=Path(calibration_file) if calibration_file else None)
 
     @property
     def name(self) -> str:
@@ -49,6 +52,8 @@ class Recording:
 
     @cached_property
     def calibration(self) -> Calibration:
+        if self.calibration_file is not None:
+            return read_calibration(self.calibration_file)
         if self.manifest.frame is Frame.WORLD:
             return identity_calibration(self.sensor_ids, world="imported common frame")
         return read_calibration(calibration_path(self.session_dir))

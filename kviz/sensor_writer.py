@@ -39,6 +39,7 @@ _BODY_PALETTE_RGB = (
 )
 _FUSED_RGB = (245, 245, 245)  # the viewer background is dark
 _REFERENCE_RGB = (255, 215, 0)
+_TRUTH_RGB = (0, 230, 118)
 JPEG_QUALITY = 90
 
 
@@ -62,6 +63,7 @@ def skeleton_annotation_context() -> rr.AnnotationContext:
     ]
     classes.append(describe(layout.FUSED_CLASS_ID, "fused", _FUSED_RGB))
     classes.append(describe(layout.REFERENCE_CLASS_ID, "reference", _REFERENCE_RGB))
+    classes.append(describe(layout.TRUTH_CLASS_ID, "truth", _TRUTH_RGB))
     return rr.AnnotationContext(classes)
 
 

@@ -89,6 +89,9 @@ class RecordingsSpec:
     walk_length_m: float = 9.0  # and does not stop at the end of the volume (paper, Fig. 6)
     calibration_frames: int = 20  # per sensor (LiveScan3D averages 20 frames)
     depth_in_recordings: bool = True  # depth and body index frames in each recording
+    # Raw 512x424 depth is 0.4 MB a frame: recordings carry every n-th frame's depth (the
+    # skeletons keep all 30 Hz), enough to look at, not enough to fill a disk.
+    depth_every_n_frames: int = 15
 
 
 @dataclass(frozen=True)
