@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import UTC, datetime
+
 from rich.console import Console
 from rich.table import Table
 
@@ -28,7 +30,10 @@ def print_recording(summary: dict) -> None:
         f"[bold]{summary['path']}[/bold]  {summary['state']}, {verified}, "
         f"{len(summary['sensors'])} sensors{span}, skeletons in the {summary['frame']} frame"
     )
-    _console.print(sensor_table(summary["sensors"]))
+    if summary["t_first_s"] is not None:
+        start = datetime.fromtimestamp(summary["t_first_s"], UTC).isoformat(timespec="milliseconds")
+        _console.print(f"  starts {start} (capture_time); times below are seconds from there")
+    _console.print(sensor_table(summary["sensors"], t0_s=summary["t_first_s"] or 0.0))
     if summary["state"] != "complete":
         _console.print(f"  [bold red]warning[/bold red]: state is {summary['state']}: "
                        "not all of this recording may be here; analyses will say so")
@@ -36,7 +41,7 @@ def print_recording(summary: dict) -> None:
         _console.print(f"  note: {note}")
 
 
-def sensor_table(sensors: list[dict]) -> Table:
+def sensor_table(sensors: list[dict], t0_s: float = 0.0) -> Table:
     table = Table(box=None, pad_edge=False)
     for name in ("sensor", "frames", "first s", "last s", "rate Hz", "present", "inferred",
                  "depth", "color"):
@@ -46,8 +51,8 @@ def sensor_table(sensors: list[dict]) -> Table:
         table.add_row(
             s["sensor"],
             str(s.get("frames", 0)),
-            f"{s['t_first_s']:.3f}" if has_frames else "-",
-            f"{s['t_last_s']:.3f}" if has_frames else "-",
+            f"{s['t_first_s'] - t0_s:.3f}" if has_frames else "-",
+            f"{s['t_last_s'] - t0_s:.3f}" if has_frames else "-",
             f"{s['rate_hz']:.1f}" if has_frames and s.get("rate_hz") else "-",
             f"{100 * s['joints_present']:.1f}%" if has_frames else "-",
             f"{100 * s['joints_inferred']:.1f}%" if has_frames else "-",

@@ -30,12 +30,15 @@ AVENUE_ROW_X_M = (0.0, 2.5, 5.0)
 AVENUE_HALF_WIDTH_M = 1.0
 AVENUE_INWARD_DEG = 35.0
 SENSOR_HEIGHT_M = 1.0  # (assumed) tripod height; the paper does not give it
-# Markers between the rows so that each is seen by two rows: the last row reaches marker 1
-# only through markers 3 and 2.
+# Markers on the walkway's centre line, facing back up it towards the rows, so that each is
+# seen by two rows in depth range (0.5-4.5 m) and inside the colour camera's view: rows 1 see
+# markers 1 and 2, row 2 markers 2 and 3, row 3 only marker 3, so the last row reaches marker 1
+# only through markers 3 and 2 (checked on rendered captures: bench/sim_render.py).
 AVENUE_MARKERS = (
-    (1, (-2.5, 0.0, 1.0)),
-    (2, (-1.0, -0.4, 1.5)),
-    (3, (1.5, 0.4, 1.5)),
+    # id, centre, a point the front faces
+    (1, (-2.2, 0.0, 1.0), (0.0, 0.0, 1.0)),
+    (2, (-1.2, 0.0, 1.25), (1.25, 0.0, 1.1)),
+    (3, (1.2, 0.0, 1.0), (3.75, 0.0, 1.0)),
 )
 MARKER_SIZE_M = 0.30
 
@@ -127,10 +130,8 @@ def avenue_sensors(sides: str = "both") -> tuple[SensorSpec, ...]:
 
 def avenue_markers() -> tuple[MarkerSpec, ...]:
     """Upright boards facing back up the walkway (+X), towards the sensors."""
-    return tuple(
-        MarkerSpec(marker_id, position, (position[0] + 1.0, position[1], position[2]))
-        for marker_id, position in AVENUE_MARKERS
-    )
+    return tuple(MarkerSpec(marker_id, position, facing)
+                 for marker_id, position, facing in AVENUE_MARKERS)
 
 
 PRESETS = {
