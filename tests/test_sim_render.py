@@ -154,7 +154,7 @@ def test_every_banner_found_in_the_avenue_lies_on_its_true_corners(avenue_scene)
             error_px = min(np.linalg.norm(corners - t, axis=1).max() for t in truths)
             assert error_px < 1.0
             matched += 1
-    assert matched == 2  # marker 1 by K1 and by K2
+    assert matched == 4  # markers 1 and 2, each by K1 and by K2
 
 
 def test_a_floor_pixel_back_projects_onto_the_floor():
