@@ -2,13 +2,18 @@
 residual clock offset of each pair and how much correcting it brings the two sensors'
 crossing times together.
 
-    .venv/bin/python bench/gist_pairs.py [GIST_FOLDER]
+    .venv/bin/python bench/gist_pairs.py [GIST_FOLDER [WALK_GLOB]]
 
-Each walk is imported into a temporary store (kviz.gist_import) and read back from its .rrd
-files (kviz.sensor_reader), the real data path. The analysis of one sensor or one fused pair is
-the paper's: resample onto the 30 Hz grid, average the sensors present (gait.fusion.fuse_mean),
-low-pass, walking frame from SpineBase, crossings and steps of the ankles (all steps kept: the
-acceleration-phase exclusions are about where a walk starts, and these files are pieces of it).
+WALK_GLOB picks the walk folders, "human*_normal*" by default ("human1_[alst]*" for the five
+pathological walks). Each walk is imported into a temporary store (kviz.gist_import) and opened
+from there (kviz.recording.Recording), the real data path. Every analysis, of one sensor or of
+a fused pair, is kviz's own: gait.pipeline.analyse with the paper's fusion (artefact rejection,
+resampling onto the 30 Hz grid, equal-weight mean, low-pass, walking frame, crossings, steps),
+all steps kept (the acceleration-phase exclusions are about where a walk starts, and these files
+are pieces of it). The residual clock offsets are estimated from the raw Tracked ankles
+(gait.time_offsets): per pair, and per sensor over every overlapping pair of the walk. The
+pair's offset decides which crossings of its two sensors are the same; the per-sensor offsets
+are what the "corrected" columns subtract (AnalysisOptions.clock_offsets_s).
 
 tests/test_gist_gait.py imports this module, so the table and its assertions describe one
 analysis.
@@ -20,24 +25,30 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from gait.events import Crossing
-from gait.extract import GaitExtractor
-from gait.fusion import fuse_mean
-from gait.resample import GRID_RATE_HZ, resample, time_grid
-from gait.smoothing import finite_runs, lowpass
+from gait.pipeline import (
+    AnalysisOptions,
+    FusionMethod,
+    GaitAnalysis,
+    ResidualOffsets,
+    SensorSkeletons,
+    analyse,
+    to_world,
+)
+from gait.smoothing import finite_runs
 from gait.steps import Step
-from gait.time_offsets import PairOffset, SensorOffsets, corrected_times, estimate_pair_offset
-from gait.walking_frame import WalkingFrame, walking_frame
+from gait.time_offsets import PairOffset, SensorOffsets, estimate_pair_offset
+from gait.walking_frame import WalkingFrame
 from kviz.gist_import import import_walk
-from kviz.manifest import read_manifest
-from kviz.sensor_reader import read_skeletons
+from kviz.recording import Recording
 from kviz.vocabulary import N_JOINTS, Joint, TrackingState
 
+NORMAL_WALKS = "human*_normal*"
 PAIRS = (("K1", "K2"), ("K3", "K4"), ("K5", "K6"))  # concurrent, seeing the same steps
 # A crossing is observable by a sensor that saw both ankles throughout this long before and
 # after it: the detector needs the ankle difference on the old side of its band before the
@@ -46,15 +57,14 @@ OBSERVABLE_MARGIN_S = 0.2
 # Two sensors' crossings are the same one within a quarter of a step (steps take 0.6 s): far
 # wider than crossing jitter (tens of ms), far narrower than the next crossing.
 MATCH_TOLERANCE_S = 0.15
-# The only joints the analysis uses (walking frame, crossings, placements); the others are left
-# out of resampling and filtering, where they would only cost time.
-JOINTS_USED = (Joint.SPINE_BASE, Joint.ANKLE_LEFT, Joint.ANKLE_RIGHT)
+# What the steps are made of: the walking frame (SpineBase), the crossings and placements.
+GAIT_JOINTS = (Joint.SPINE_BASE, Joint.ANKLE_LEFT, Joint.ANKLE_RIGHT)
 
 
 @dataclass(frozen=True)
 class Track:
-    """One sensor's skeletons: times_s (n,), positions_m (n, 25, 3), NaN where not tracked
-    and for the joints outside JOINTS_USED."""
+    """One sensor's raw skeletons in the world frame: times_s (n,), positions_m (n, 25, 3),
+    NaN where not Tracked. What the offsets are estimated from."""
 
     sensor_id: str
     times_s: np.ndarray
@@ -68,6 +78,13 @@ class Analysis:
     frame: WalkingFrame
     crossings: list[Crossing]
     steps: list[Step]
+
+    @classmethod
+    def of(cls, gait: GaitAnalysis) -> Analysis:
+        """The parts of a pipeline analysis that the comparisons look at."""
+        ankles = gait.fused_m[:, Joint.ANKLE_LEFT] - gait.fused_m[:, Joint.ANKLE_RIGHT]
+        return cls(gait.grid_s, gait.frame.along(ankles), gait.frame, gait.gait.crossings_,
+                   gait.gait.steps_)
 
     def observable(self, times_s: np.ndarray, margin_s: float = OBSERVABLE_MARGIN_S
                    ) -> np.ndarray:
@@ -87,20 +104,22 @@ class Analysis:
 @dataclass(frozen=True)
 class PairComparison:
     sensors: tuple[str, str]
-    offset: PairOffset  # b's clock minus a's
+    offset: PairOffset  # b's clock minus a's, from this pair alone
+    correction_s: float  # o_b - o_a from the per-sensor offsets: what "corrected" subtracts
     a: Analysis
     b: Analysis
     fused: Analysis  # both sensors averaged, on their own clocks (the paper's way)
-    fused_corrected: Analysis  # the same after subtracting the offset from b's times
-    matches: list[tuple[Crossing, Crossing]]  # a's and b's crossing, same foot, same instant
-    unmatched_a: list[Crossing]  # observable by b (after correction) but not found by b
+    fused_corrected: Analysis  # the same with the per-sensor offsets subtracted
+    # a's and b's crossing, same foot, same instant on a's clock by the pair's offset
+    matches: list[tuple[Crossing, Crossing]]
+    unmatched_a: list[Crossing]  # observable by b but not found by b
     unmatched_b: list[Crossing]
 
     def disagreement_ms(self, corrected: bool) -> float:
-        """Mean |t_b - t_a| over the matched crossings (t_b corrected by the offset or not)."""
+        """Mean |t_b - t_a| over the matched crossings (t_b corrected or not)."""
         if not self.matches:
             return float("nan")
-        shift = self.offset.offset_s if corrected else 0.0
+        shift = self.correction_s if corrected else 0.0
         return 1000.0 * float(np.mean([abs(cb.time_s - shift - ca.time_s)
                                        for ca, cb in self.matches]))
 
@@ -112,37 +131,41 @@ class WalkResult:
     sensors: dict[str, Analysis]
     pairs: list[PairComparison]
     offsets: SensorOffsets  # every overlapping pair of the walk, combined per sensor
+    clock_offsets_s: dict[str, float]  # what "corrected" subtracts: offsets_s_, 0 where NaN
 
 
-def read_tracks(recording_dir: Path) -> dict[str, Track]:
-    manifest = read_manifest(recording_dir)
-    tracks = {}
-    for sensor_id in manifest.sensor_ids():
-        stream = read_skeletons(recording_dir / manifest.sensors[sensor_id].file, sensor_id)
-        tracked = stream.states == TrackingState.TRACKED
-        tracked[:, [j for j in range(N_JOINTS) if j not in JOINTS_USED]] = False
-        positions = np.where(tracked[..., None], stream.positions_m, np.nan)
-        tracks[sensor_id] = Track(sensor_id, stream.times_s, positions)
-    return tracks
+def raw_track(sensor: SensorSkeletons) -> Track:
+    tracked = sensor.states == TrackingState.TRACKED
+    world = to_world(sensor.positions_m, sensor.world_from_sensor)
+    return Track(sensor.sensor_id, sensor.times_s, np.where(tracked[..., None], world, np.nan))
 
 
-def analyse(tracks: Sequence[Track], offsets_s: Sequence[float] | None = None) -> Analysis:
-    """Resample the tracks (times corrected by offsets_s, if given) onto one grid, average,
-    low-pass, and extract crossings and steps."""
-    offsets_s = [0.0] * len(tracks) if offsets_s is None else offsets_s
-    times = [corrected_times(t.times_s, o) for t, o in zip(tracks, offsets_s, strict=True)]
-    grid = time_grid(min(t[0] for t in times), max(t[-1] for t in times))
-    per_sensor = np.stack([
-        resample(t, track.positions_m, np.isfinite(track.positions_m).all(axis=-1), grid)
-        for t, track in zip(times, tracks, strict=True)
-    ])
-    fused = lowpass(fuse_mean(per_sensor), GRID_RATE_HZ)
-    frame = walking_frame(fused[:, Joint.SPINE_BASE])
-    left, right = fused[:, Joint.ANKLE_LEFT], fused[:, Joint.ANKLE_RIGHT]
-    extractor = GaitExtractor(exclude_first_left_step=False, exclude_first_right_stride=False)
-    extractor.extract(grid, left, right, frame)
-    return Analysis(grid, frame.along(left - right), frame, extractor.crossings_,
-                    extractor.steps_)
+def gait_joints_only(sensor: SensorSkeletons) -> SensorSkeletons:
+    """The sensor with every joint but GAIT_JOINTS marked NotTracked: the pipeline then skips
+    them in resampling and filtering, where they cost most of its time and change no crossing
+    or step (tests/test_gist_gait.py checks it)."""
+    states = sensor.states.copy()
+    states[:, [j for j in range(N_JOINTS) if j not in GAIT_JOINTS]] = TrackingState.NOT_TRACKED
+    return replace(sensor, states=states)
+
+
+def analysis_options(ids: Sequence[str], offsets_s: dict[str, float] | None = None
+                     ) -> AnalysisOptions:
+    """The sensors ids fused the paper's way, all steps kept, offsets_s subtracted."""
+    return AnalysisOptions(
+        fusion=FusionMethod.PAPER, sensors=tuple(ids), clock_offsets_s=dict(offsets_s or {}),
+        residual_offsets=ResidualOffsets.IGNORE,  # estimated here, from the raw tracks
+        exclude_first_left_step=False, exclude_first_right_stride=False)
+
+
+def analyse_sensors(sensors: dict[str, SensorSkeletons], ids: Sequence[str],
+                    offsets_s: dict[str, float] | None = None) -> Analysis:
+    """gait.pipeline.analyse of the sensors ids (analysis_options).
+
+    Only those sensors are handed to it: the pipeline resamples every sensor it is given, and
+    the others would change nothing but the time spent (tests/test_gist_gait.py checks it).
+    The sensors' joints are gait_joints_only's, for the same reason."""
+    return Analysis.of(analyse([sensors[s] for s in ids], analysis_options(ids, offsets_s)))
 
 
 def match_crossings(a: Analysis, b: Analysis, offset_s: float
@@ -150,11 +173,10 @@ def match_crossings(a: Analysis, b: Analysis, offset_s: float
     """Pair a's crossings with b's (b's times corrected by offset_s): same swing foot, within
     MATCH_TOLERANCE_S, nearest first. Unmatched crossings are returned only where the other
     sensor could have seen them (Analysis.observable on its own clock)."""
-    shift = offset_s if np.isfinite(offset_s) else 0.0
     matches, used = [], set()
     for ca in a.crossings:
-        candidates = [(abs(cb.time_s - shift - ca.time_s), k) for k, cb in enumerate(b.crossings)
-                      if cb.swing is ca.swing and k not in used]
+        candidates = [(abs(cb.time_s - offset_s - ca.time_s), k)
+                      for k, cb in enumerate(b.crossings) if cb.swing is ca.swing and k not in used]
         distance, k = min(candidates, default=(np.inf, -1))
         if distance <= MATCH_TOLERANCE_S:
             used.add(k)
@@ -162,21 +184,33 @@ def match_crossings(a: Analysis, b: Analysis, offset_s: float
     matched_a = {id(ca) for ca, _ in matches}
     lone_a = [c for c in a.crossings if id(c) not in matched_a]
     lone_b = [c for k, c in enumerate(b.crossings) if k not in used]
-    seen_by_b = b.observable(np.array([c.time_s + shift for c in lone_a]))
-    seen_by_a = a.observable(np.array([c.time_s - shift for c in lone_b]))
+    seen_by_b = b.observable(np.array([c.time_s + offset_s for c in lone_a]))
+    seen_by_a = a.observable(np.array([c.time_s - offset_s for c in lone_b]))
     return (matches, [c for c, s in zip(lone_a, seen_by_b, strict=True) if s],
             [c for c, s in zip(lone_b, seen_by_a, strict=True) if s])
 
 
-def compare_pair(track_a: Track, track_b: Track, a: Analysis, b: Analysis) -> PairComparison:
-    fused = analyse([track_a, track_b])
-    offset = estimate_pair_offset(track_a.times_s, track_a.positions_m, track_b.times_s,
-                                  track_b.positions_m, fused.frame,
-                                  sensor_ids=(track_a.sensor_id, track_b.sensor_id))
-    shift = offset.offset_s if offset.estimated else 0.0
-    fused_corrected = analyse([track_a, track_b], [0.0, shift])
-    matches, unmatched_a, unmatched_b = match_crossings(a, b, offset.offset_s)
-    return PairComparison((track_a.sensor_id, track_b.sensor_id), offset, a, b, fused,
+def sensor_offsets(tracks: dict[str, Track], frame: WalkingFrame
+                   ) -> tuple[SensorOffsets, dict[str, float]]:
+    """Per-sensor offsets o_s over every overlapping pair of the walk (gait.time_offsets), 0 for
+    a sensor in no estimated pair (nothing to correct it by)."""
+    ids = list(tracks)
+    fit = SensorOffsets().fit(ids, [tracks[s].times_s for s in ids],
+                              [tracks[s].positions_m for s in ids], frame)
+    return fit, {s: float(np.nan_to_num(fit.offset_s(s))) for s in ids}
+
+
+def compare_pair(sensors: dict[str, SensorSkeletons], tracks: dict[str, Track],
+                 single: dict[str, Analysis], pair: tuple[str, str], fused: Analysis,
+                 offsets_s: dict[str, float]) -> PairComparison:
+    a, b = pair
+    offset = estimate_pair_offset(tracks[a].times_s, tracks[a].positions_m, tracks[b].times_s,
+                                  tracks[b].positions_m, fused.frame, sensor_ids=pair)
+    correction_s = offsets_s[b] - offsets_s[a]
+    fused_corrected = analyse_sensors(sensors, pair, {s: offsets_s[s] for s in pair})
+    matches, unmatched_a, unmatched_b = match_crossings(
+        single[a], single[b], offset.offset_s if offset.estimated else 0.0)
+    return PairComparison(pair, offset, correction_s, single[a], single[b], fused,
                           fused_corrected, matches, unmatched_a, unmatched_b)
 
 
@@ -184,17 +218,24 @@ def analyse_walk(folder: Path, store_dir: Path) -> WalkResult:
     """Import one GIST walk folder into store_dir/<walk> and analyse it from there."""
     recording_dir = Path(store_dir) / folder.name
     import_walk(folder, recording_dir)
-    tracks = read_tracks(recording_dir)
-    sensors = {sid: analyse([track]) for sid, track in tracks.items()}
-    pairs = [compare_pair(tracks[a], tracks[b], sensors[a], sensors[b]) for a, b in PAIRS]
-    ids = list(tracks)
-    offsets = SensorOffsets().fit(ids, [tracks[s].times_s for s in ids],
-                                  [tracks[s].positions_m for s in ids], pairs[0].fused.frame)
-    return WalkResult(folder.name, tracks, sensors, pairs, offsets)
+    return analyse_recording(recording_dir)
 
 
-def normal_walks(gist_folder: Path) -> list[Path]:
-    return sorted(p for p in Path(gist_folder).glob("human*_normal*") if p.is_dir())
+def analyse_recording(recording_dir: Path) -> WalkResult:
+    """One imported walk, opened from the store: every sensor, every pair, the offsets."""
+    recorded = Recording.open(recording_dir).sensor_skeletons()
+    tracks = {s.sensor_id: raw_track(s) for s in recorded}
+    sensors = {s.sensor_id: gait_joints_only(s) for s in recorded}
+    single = {sid: analyse_sensors(sensors, [sid]) for sid in sensors}
+    fused = [analyse_sensors(sensors, pair) for pair in PAIRS]
+    fit, offsets_s = sensor_offsets(tracks, fused[0].frame)
+    pairs = [compare_pair(sensors, tracks, single, pair, pair_fused, offsets_s)
+             for pair, pair_fused in zip(PAIRS, fused, strict=True)]
+    return WalkResult(Path(recording_dir).name, tracks, single, pairs, fit, offsets_s)
+
+
+def walk_folders(gist_folder: Path, pattern: str = NORMAL_WALKS) -> list[Path]:
+    return sorted(p for p in Path(gist_folder).glob(pattern) if p.is_dir())
 
 
 def pair_rows(result: WalkResult) -> list[str]:
@@ -203,11 +244,11 @@ def pair_rows(result: WalkResult) -> list[str]:
         a, b = pair.sensors
         step_times = pair.fused.step_times_s
         rows.append(
-            f"{result.name:<15} {a}-{b}  {len(pair.a.steps):>3} {len(pair.b.steps):>3} "
+            f"{result.name:<21} {a}-{b}  {len(pair.a.steps):>3} {len(pair.b.steps):>3} "
             f"{len(pair.fused.steps):>5} {len(pair.fused_corrected.steps):>5}  "
-            f"{1000 * pair.offset.offset_s:>+7.1f} {pair.offset.overlap_s:>5.2f} "
-            f"{pair.offset.correlation:>5.2f}  {len(pair.matches):>3} "
-            f"{len(pair.unmatched_a) + len(pair.unmatched_b):>3}  "
+            f"{1000 * pair.offset.offset_s:>+7.1f} {1000 * pair.correction_s:>+7.1f} "
+            f"{pair.offset.overlap_s:>5.2f} {pair.offset.correlation:>5.2f}  "
+            f"{len(pair.matches):>3} {len(pair.unmatched_a) + len(pair.unmatched_b):>3}  "
             f"{pair.disagreement_ms(False):>6.1f} {pair.disagreement_ms(True):>6.1f}  "
             f"{np.mean(step_times) if len(step_times) else np.nan:>6.3f}"
         )
@@ -215,17 +256,18 @@ def pair_rows(result: WalkResult) -> list[str]:
 
 
 HEADER = (
-    f"{'walk':<15} {'pair':<5}  {'n_a':>3} {'n_b':>3} {'fused':>5} {'fcorr':>5}  "
-    f"{'off_ms':>7} {'ovl_s':>5} {'corr':>5}  {'mat':>3} {'mis':>3}  "
+    f"{'walk':<21} {'pair':<5}  {'n_a':>3} {'n_b':>3} {'fused':>5} {'fcorr':>5}  "
+    f"{'off_ms':>7} {'cor_off':>7} {'ovl_s':>5} {'corr':>5}  {'mat':>3} {'mis':>3}  "
     f"{'raw_ms':>6} {'cor_ms':>6}  {'step_s':>6}"
 )
 LEGEND = (
     "n_a, n_b: steps of each sensor alone; fused / fcorr: steps of the pair averaged, before / "
-    "after correcting b's clock; off_ms: b's clock minus a's (t_b = t_a + offset); ovl_s: "
-    "overlap compared; corr: correlation of the ankle differences at that lag; mat: crossings "
-    "found by both; mis: crossings one sensor found where the other saw both ankles but found "
-    "none; raw_ms / cor_ms: mean |t_b - t_a| of matched crossings before / after correction; "
-    "step_s: mean fused step time."
+    "after subtracting the per-sensor offsets; off_ms: b's clock minus a's from this pair alone "
+    "(t_b = t_a + offset); cor_off: o_b - o_a, the per-sensor offsets' difference that the "
+    "correction subtracts; ovl_s: overlap compared; corr: correlation of the ankle differences "
+    "at that lag; mat: crossings found by both; mis: crossings one sensor found where the other "
+    "saw both ankles but found none; raw_ms / cor_ms: mean |t_b - t_a| of matched crossings "
+    "before / after correction; step_s: mean fused step time."
 )
 
 
@@ -233,16 +275,32 @@ def sensor_offset_row(result: WalkResult) -> str:
     cells = [f"{sid} {1000 * o:+6.1f}" if np.isfinite(o) else f"{sid}    nan"
              for sid, o in zip(result.offsets.sensor_ids_, result.offsets.offsets_s_,
                                strict=True)]
-    return (f"{result.name:<15} {'  '.join(cells)}  groups {result.offsets.groups_.tolist()}  "
+    return (f"{result.name:<21} {'  '.join(cells)}  groups {result.offsets.groups_.tolist()}  "
             f"max |misfit| {1000 * np.nanmax(np.abs(result.offsets.misfit_s_)):.1f} ms")
+
+
+def summary(results: Sequence[WalkResult]) -> str:
+    pairs = [p for r in results for p in r.pairs]
+    raw = np.array([p.disagreement_ms(False) for p in pairs])
+    corrected = np.array([p.disagreement_ms(True) for p in pairs])
+    return (
+        f"steps: {sum(len(p.fused.steps) for p in pairs)} fused, "
+        f"{sum(len(p.fused_corrected.steps) for p in pairs)} fused after correction, "
+        f"{sum(len(a.steps) for r in results for a in r.sensors.values())} of single sensors; "
+        f"crossings matched {sum(len(p.matches) for p in pairs)}, "
+        f"missed {sum(len(p.unmatched_a) + len(p.unmatched_b) for p in pairs)}; "
+        f"disagreement mean {np.nanmean(raw):.1f} ms raw, {np.nanmean(corrected):.1f} ms "
+        f"corrected (max {np.nanmax(raw):.1f} / {np.nanmax(corrected):.1f} ms)"
+    )
 
 
 def main(argv: list[str]) -> int:
     default = Path(__file__).resolve().parents[2] / "shared" / "data" / "kinect2-gist"
     gist_folder = Path(argv[0]) if argv else default / "Pathological_Gaits"
-    walks = normal_walks(gist_folder)
+    pattern = argv[1] if len(argv) > 1 else NORMAL_WALKS
+    walks = walk_folders(gist_folder, pattern)
     if not walks:
-        print(f"no human*_normal* walks in {gist_folder}", file=sys.stderr)
+        print(f"no {pattern} walks in {gist_folder}", file=sys.stderr)
         return 1
     started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="kviz-gist-") as store:
@@ -255,6 +313,7 @@ def main(argv: list[str]) -> int:
           "pair of the walk, zero mean per group:")
     for result in results:
         print(sensor_offset_row(result))
+    print("\n" + summary(results))
     print(f"\n{len(results)} walks in {time.perf_counter() - started:.1f} s")
     return 0
 

@@ -1,13 +1,25 @@
 """Kinect tracking artefacts that real recordings have and a joint's tracking state does not
-flag, found on the GIST six-Kinect data (shared/data/kinect2-gist):
+flag, found on the GIST six-Kinect data (shared/data/kinect2-gist; 35 normal walks and 5
+pathological ones, 6 sensors each):
 
 - Jumps: as a sensor loses the walker, the last one or two frames of an ankle leap 0.25-0.37 m
-  forward (7-11 m/s; human2_normal4 K1 at 11.14 s). No joint of a walking person moves that
-  fast: foot speed peaks at about 4-5 m/s in mid-swing. A stretch of samples that is cut off
-  from the rest of its joint's track by such jumps, and is short, is an artefact.
-- Merged legs: as a sensor acquires the walker it may fit both legs onto one for up to 0.5 s
-  (both ankles within about 3 cm; human3_normal4 K6 62.11-62.45 s). Walking ankles pass each
-  other a step width apart (5-20 cm), so ankles closer than 4 cm are not two ankles.
+  forward (7-11 m/s; human2_normal4 K1 at 11.14 s, human3_normal4 K1 at 61.04 s), and as it
+  acquires the walker the first few may be thrown about (10-15 m/s; human1_normal4 K5
+  6.75-6.85 s). No joint of a walking person moves that fast: foot speed peaks at about
+  4-5 m/s in mid-swing. A stretch of samples that is cut off from the rest of its joint's track
+  by such jumps, and is short, is an artefact. Mid-track, ankles also jump at 7-8 m/s (88 times
+  in the normal walks, mostly of the leg far from the sensor), but the stretches on both sides
+  of those are long, so they stay.
+- Merged legs: as a sensor acquires the walker it may fit both legs onto one for up to 0.5 s:
+  both ankles 0.6-7.4 cm apart for 2-13 consecutive frames (human3_normal4 K6 62.11-62.45 s,
+  human6_normal1 K6 13.71-14.14 s, human6_normal2 K6 34.17-34.47 s), while d, their difference
+  along the walk, wobbles by 3-5 cm: enough to pass the crossing detector's 3 cm band.
+  Walking ankles pass each other at 2-4 m/s, so within 8 cm of each other they spend a frame.
+  Two or more frames that close happen, outside the first and last 0.5 s of a track, only at 9
+  crossings of one narrow-based walker (human3), where the ankles move together for 2-3 frames
+  and then one leaps ahead, at 5.5-8 m/s in 7 of them: an artefact too. Rejecting those frames
+  brings those crossings closer to the other sensor's (mean |difference| 42 -> 28 ms). In the
+  pathological walks no frame outside the track ends is rejected.
 
 Both return masks of samples to treat as missing; the caller decides what to do with them.
 """
@@ -18,11 +30,17 @@ import itertools
 
 import numpy as np
 
+from gait.smoothing import finite_runs
 from kviz.vocabulary import Joint
 
 MAX_JOINT_SPEED_M_S = 7.0
 MIN_SEGMENT_S = 0.15
-MIN_ANKLE_DISTANCE_M = 0.04
+# The merged stretches reach 7.4 cm (human6_normal1 K6 14.04 s); at 6 cm two of them still make
+# false crossings (human6_normal1 K6 13.95 s, human3_normal4 K5 62.51 s).
+MIN_ANKLE_DISTANCE_M = 0.08
+# One frame that close is an ordinary pass (the swing ankle moves 7-13 cm a frame relative to
+# the other); two in a row (67 ms at 30 Hz) are legs that move together.
+MIN_MERGED_FRAMES = 2
 LEG_JOINTS = (Joint.KNEE_LEFT, Joint.ANKLE_LEFT, Joint.FOOT_LEFT,
               Joint.KNEE_RIGHT, Joint.ANKLE_RIGHT, Joint.FOOT_RIGHT)
 
@@ -52,12 +70,18 @@ def jump_artefacts(times_s: np.ndarray, positions_m: np.ndarray, valid: np.ndarr
 
 
 def merged_legs(positions_m: np.ndarray, valid: np.ndarray,
-                min_ankle_distance_m: float = MIN_ANKLE_DISTANCE_M) -> np.ndarray:
-    """(n, 25, 3), (n, 25) -> (n,) True where both ankles are present and nearly coincide."""
+                min_ankle_distance_m: float = MIN_ANKLE_DISTANCE_M,
+                min_frames: int = MIN_MERGED_FRAMES) -> np.ndarray:
+    """(n, 25, 3), (n, 25) -> (n,) True in every run of at least min_frames consecutive frames
+    where both ankles are present and closer than min_ankle_distance_m to each other."""
     both = valid[:, Joint.ANKLE_LEFT] & valid[:, Joint.ANKLE_RIGHT]
     distance = np.linalg.norm(positions_m[:, Joint.ANKLE_LEFT] - positions_m[:, Joint.ANKLE_RIGHT],
                               axis=-1)
-    return both & (distance < min_ankle_distance_m)
+    merged = np.zeros(both.shape, dtype=bool)
+    for start, stop in finite_runs(both & (distance < min_ankle_distance_m)):
+        if stop - start >= min_frames:
+            merged[start:stop] = True
+    return merged
 
 
 def artefact_mask(times_s: np.ndarray, positions_m: np.ndarray, valid: np.ndarray) -> np.ndarray:

@@ -8,6 +8,13 @@ only when d travels from below -hysteresis_m to above +hysteresis_m (or back); i
 the zero of a straight line fitted to d over that transition, which spreads the jitter over
 all the samples in it. A foot swinging past the other moves about 3-4 m/s relative to it, so a
 real transition lasts a frame or two, while jitter never reaches 3 cm on both sides.
+
+Two crossings closer than min_interval_s cancel each other: d went across the band and came
+straight back, an excursion of merged or erratic legs (Kinect track entry and exit), not two
+passes of the feet. Keeping either one would leave d recorded on the side it had left, and the
+next real crossing would repeat a foot (human6_normal2 K6 at 34.39 and 34.66 s when its merged
+legs are not rejected). On the 35 normal GIST walks, artefacts rejected, it cancels one pair
+(human3_normal3 K1 40.88 and 40.97 s, an erratic track exit).
 """
 
 from __future__ import annotations
@@ -19,9 +26,11 @@ import numpy as np
 from kviz.vocabulary import Side
 
 HYSTERESIS_M = 0.03
-# A swing takes about 0.4 s (a third of a gait cycle): two crossings closer than this are
-# one crossing seen twice.
-MIN_INTERVAL_S = 0.25
+# Consecutive crossings are a step apart: 0.35-1.0 s in normal walking, 0.25-0.3 s for the
+# short steps of an antalgic gait (GIST human1_antalgic1; 0.246 s fused without clock
+# correction). The excursions at the GIST track ends last 0.08-0.19 s (with no artefact
+# rejected; 0.09-0.15 s with them rejected).
+MIN_INTERVAL_S = 0.2
 # Across a longer stretch without both ankles the order of the feet is unknown.
 MAX_MISSING_S = 0.3
 
@@ -65,13 +74,21 @@ def ankle_crossings(
             continue
         if state != 0 and side != state:
             crossing = _crossing(times_s, d, last_outside, i, rising=side > 0, after_gap=lost)
-            if crossing is not None and (
-                not crossings or crossing.time_s - crossings[-1].time_s >= min_interval_s
-            ):
-                crossings.append(crossing)
-                lost = False
+            lost = _add(crossings, crossing, min_interval_s, lost)
         state, last_outside = side, i
     return crossings
+
+
+def _add(crossings: list[Crossing], crossing: Crossing | None, min_interval_s: float,
+         lost: bool) -> bool:
+    """Append crossing, or cancel it with the previous one if they are too close; -> whether
+    the feet were lost since the last crossing kept."""
+    if crossing is None:
+        return lost
+    if crossings and crossing.time_s - crossings[-1].time_s < min_interval_s:
+        return crossings.pop().after_gap
+    crossings.append(crossing)
+    return False
 
 
 def _crossing(times_s: np.ndarray, d: np.ndarray, start: int, stop: int,

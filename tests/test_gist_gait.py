@@ -1,9 +1,10 @@
 """Gait analysis on every real GIST normal walk: 7 people x 5 walks x 6 Kinects, each sensor
 on its own and each concurrent pair (K1,K2), (K3,K4), (K5,K6) fused.
 
-Each walk is imported into a temporary store and read back from its .rrd files; the analysis
-(resample, fuse_mean, low-pass, walking frame, crossings, steps) is bench/gist_pairs.py's, so
-that its table and these assertions describe the same analysis.
+Each walk is imported into a temporary store and opened from there (kviz.recording); every
+analysis is gait.pipeline.analyse with the paper's fusion, artefact rejection included, through
+bench/gist_pairs.py, so that its table and these assertions describe the same analysis. The 35
+walks are analysed once per module.
 
 Two words used below:
 - observable: a sensor could have detected a crossing at time t if it saw both ankles
@@ -11,9 +12,10 @@ Two words used below:
 - matched: two sensors' crossings with the same swing foot within 0.15 s of each other on one
   clock (after subtracting the pair's estimated offset from the second sensor's times).
 
-Three tests are strict xfails: they state what must hold and fail today for reasons outside
-this file (Kinect track-entry and track-exit artefacts that gait/ does not yet reject; see
-their reasons). strict: the day they pass, the marker must go.
+The Kinect track-entry and track-exit artefacts these tests once failed on (merged legs,
+erratic first frames, last-frame jumps) are rejected by gait/artefacts.py, and an excursion
+that still gets through cancels out in gait/events.py; tests/test_artefacts.py checks each on
+the real frames where it was found.
 """
 
 from __future__ import annotations
@@ -26,8 +28,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gait.pipeline import analyse
 from gait.time_offsets import ankle_difference_m
 from gait.walking_frame import walking_frame
+from kviz.recording import Recording
 from kviz.vocabulary import Joint
 
 pytestmark = pytest.mark.slow
@@ -59,10 +63,14 @@ gist_pairs = load_bench()
 
 
 @pytest.fixture(scope="module")
-def walks(gist_root, tmp_path_factory):
-    store = tmp_path_factory.mktemp("gist_store")
-    return [gist_pairs.analyse_walk(folder, store)
-            for folder in gist_pairs.normal_walks(gist_root)]
+def gist_store(tmp_path_factory):
+    return tmp_path_factory.mktemp("gist_store")
+
+
+@pytest.fixture(scope="module")
+def walks(gist_root, gist_store):
+    return [gist_pairs.analyse_walk(folder, gist_store)
+            for folder in gist_pairs.walk_folders(gist_root)]
 
 
 def all_analyses(walks):
@@ -83,6 +91,27 @@ def test_every_normal_walk_is_analysed(walks):
         assert [pair.sensors for pair in walk.pairs] == list(gist_pairs.PAIRS)
         for pair in walk.pairs:
             assert len(pair.fused.steps) >= 2, f"{walk.name} {pair.sensors}"
+
+
+def test_the_bench_analysis_is_the_pipeline_on_all_sensors(walks, gist_store):
+    """The bench hands gait.pipeline.analyse only the sensors it analyses, and only the joints
+    the steps are made of, to save time. Given all six sensors with all their joints, as the
+    recording has them, and the same sensors chosen by AnalysisOptions.sensors, it finds the
+    same crossings and steps."""
+    walk = walks[0]
+    sensors = Recording.open(gist_store / walk.name).sensor_skeletons()
+    cases = [(("K1",), None, walk.sensors["K1"]),
+             (walk.pairs[2].sensors, None, walk.pairs[2].fused),
+             (walk.pairs[1].sensors, walk.clock_offsets_s, walk.pairs[1].fused_corrected)]
+    for ids, offsets_s, expected in cases:
+        full = gist_pairs.Analysis.of(analyse(sensors, gist_pairs.analysis_options(ids, offsets_s)))
+        assert len(full.crossings) == len(expected.crossings) >= 3, ids
+        np.testing.assert_allclose([c.time_s for c in full.crossings],
+                                   [c.time_s for c in expected.crossings], atol=1e-9)
+        assert [c.swing for c in full.crossings] == [c.swing for c in expected.crossings]
+        np.testing.assert_allclose(full.step_times_s, expected.step_times_s, atol=1e-9)
+        np.testing.assert_allclose([s.step_length_m for s in full.steps],
+                                   [s.step_length_m for s in expected.steps], atol=1e-9)
 
 
 def test_every_pair_offset_is_estimated_and_reported(walks):
@@ -125,13 +154,6 @@ def test_correcting_the_offset_brings_the_crossings_together(walks):
     assert len(large) >= N_WALKS
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Kinect track entry: for up to 0.5 s after a sensor starts tracking, its legs are merged "
-    "(both ankles within 2-8 cm, e.g. human3_normal4 K6 62.11-62.45 s, human6_normal1 K6 "
-    "13.71-14.20 s) or erratic (0.2-0.4 m jumps between frames, human7_normal2 K6 52.34 s); "
-    "a 3-5 cm excursion there passes the 3 cm hysteresis as a crossing, and events.py's "
-    "min-interval rule then keeps it and drops the real crossing 0.1-0.25 s later. Ten "
-    "crossings in eight K5-K6 pairs."))
 def test_the_sensors_of_a_pair_see_the_same_crossings(walks):
     """(a) Every crossing one sensor detects where the other sensor could have observed it is
     matched by the other sensor: inside the span both observe, both count the same crossings
@@ -155,12 +177,6 @@ def test_fused_crossings_alternate_feet(walks):
     assert not failures, "\n".join(failures)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Kinect track entry again (see the pair test): an excursion of merged or erratic legs "
-    "becomes a false crossing and events.py's min-interval rule drops the real one 0.1-0.25 s "
-    "later, leaving two crossings of one foot: e.g. human1_normal4 K5 LEFT at 6.927 and "
-    "7.683 s, human3_normal4 K6 RIGHT at 62.413 and 63.216 s. Eight single sensors; the "
-    "fused pairs do not fail."))
 def test_each_sensors_crossings_alternate_feet(walks):
     failures = [f"{walk.name} {sid}: {c0.swing.name} at {c0.time_s:.3f} and {c1.time_s:.3f} s"
                 for walk in walks for sid, analysis in walk.sensors.items()
@@ -178,11 +194,6 @@ def consecutive_without_gap(analysis):
             yield c0, c1
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "Kinect track exit: in the last one or two frames of K1 the left ankle jumps 0.25-0.37 m "
-    "forward (7-11 m/s) and d changes sign, a crossing that steps.py turns into a step of "
-    "0.34 s (human2_normal4 K1 at 11.14 s) or 0.27 s (human3_normal4 K1 at 61.01 s); the "
-    "K1+K2 fusion inherits it (0.33 s, 0.25 s)."))
 def test_every_step_time_is_physiological(walks):
     """(b) No spurious step: every step of every sensor and fused pair is 0.35-1.0 s."""
     low, high = STEP_TIME_BOUNDS_S
