@@ -33,10 +33,15 @@ def lowpass(series: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ,
     sos = butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
     flat = series.reshape(series.shape[0], -1)
     out = flat.copy()
-    for column in range(flat.shape[1]):
-        for start, stop in finite_runs(np.isfinite(flat[:, column])):
+    finite = np.isfinite(flat)
+    # Columns with the same gaps (the x, y, z of a joint; joints seen together) are filtered
+    # together: one call per run instead of one per column.
+    _, group_of = np.unique(finite.T, axis=0, return_inverse=True)
+    for group in np.unique(group_of):
+        columns = np.flatnonzero(group_of == group)
+        for start, stop in finite_runs(finite[:, columns[0]]):
             if stop - start >= MIN_RUN_SAMPLES:
-                run = flat[start:stop, column]
-                out[start:stop, column] = sosfiltfilt(sos, run, padlen=min(3 * (2 * order + 1),
-                                                                           len(run) - 1))
+                run = flat[start:stop][:, columns]
+                out[start:stop, columns] = sosfiltfilt(
+                    sos, run, axis=0, padlen=min(3 * (2 * order + 1), stop - start - 1))
     return out.reshape(series.shape)

@@ -43,10 +43,10 @@ def find_recordings(root: str | Path) -> list[Path]:
 def analyse(recording: Recording | str | Path, *, fusion: str = "robust",
             sensors: str | tuple[str, ...] = "all", keep_first_steps: bool = False,
             clock_offsets_s: dict[str, float] | None = None, offsets: str = "estimate",
-            write: bool = False,
+            calibration_file: str | Path | None = None, write: bool = False,
             replace: bool = False) -> AnalysisReport:
     if not isinstance(recording, Recording):
-        recording = open_recording(recording)
+        recording = open_recording(recording, calibration_file=calibration_file)
     options = AnalysisOptions(
         fusion=FusionMethod(fusion), sensors=sensors,
         exclude_first_left_step=not keep_first_steps,

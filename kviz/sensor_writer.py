@@ -7,6 +7,7 @@ a recording shares its Rerun recording id, so the viewer opens them as one recor
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import cv2
@@ -47,6 +48,7 @@ def sensor_color_rgb(sensor_id: str) -> tuple[int, int, int]:
     return _SENSOR_PALETTE_RGB[(sensor_number(sensor_id) - 1) % len(_SENSOR_PALETTE_RGB)]
 
 
+@functools.cache
 def skeleton_annotation_context() -> rr.AnnotationContext:
     """Classes for every possible sensor, the fused skeleton and the mocap, each with the same
     bones, so that every file of a recording logs the identical context at `world`."""
