@@ -155,6 +155,8 @@ class SensorRrd:
         table = self._rrd.table(layout.CAPTURE_TIME, entity)
         # Rows of this entity that carry no image (e.g. a static camera) are not frames.
         name = layout.column(entity, component)
+        if name not in table.column_names:  # the entity has a camera or context, no images
+            return table.slice(0, 0)
         return table.filter(pa.compute.is_valid(table.column(name)))
 
 

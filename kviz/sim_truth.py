@@ -1,0 +1,113 @@
+"""The truth of a simulated session (SPEC §2, `truth/`):
+
+    truth/rig.toml                 world_from_sensor and world_from_marker, in the world frame
+    truth/steps.csv                the true steps of every walk (steps.csv schema, server clock)
+    truth/<walk>/reference.c3d     the VICON-like recording of the walk (its own clock)
+    truth/<walk>/steps.csv         the walk's true steps
+    truth/<walk>/truth.toml        clocks: each client's true offset and drift, and where the
+                                   reference's clock sits on the server's
+    truth/<walk>/truth.rrd         the true skeleton and placements, under the walk's recording
+                                   id, so that it opens beside what the sensors reported
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+
+from capture.sim.body import WalkingBody
+from capture.sim.scene import world_from_marker
+from capture.sim.truth import true_steps, write_reference_c3d
+from kviz import layout
+from kviz.calibration_file import toml_value
+from kviz.sensor_writer import skeleton_annotation_context
+from kviz.steps_csv import read_steps_csv, step_rows, write_steps_csv
+from kviz.vocabulary import N_JOINTS, STEP_COLUMNS
+
+TRUTH = "truth"
+TRUTH_RATE_HZ = 30.0
+
+
+def write_recording_truth(session: Path, name: str, recording_id: str, body: WalkingBody,
+                          t0_server_s: float, clocks: dict[str, dict], rng) -> Path:
+    folder = session / TRUTH / name
+    folder.mkdir(parents=True)
+    write_reference_c3d(folder / "reference.c3d", body, rng)
+    steps = [_shifted(step, t0_server_s) for step in true_steps(body)]
+    write_steps_csv(folder / "steps.csv", step_rows(steps, name, body.subject))
+    lines = [f"# the reference C3D's clock: t_server = t_c3d + {t0_server_s!r}",
+             f"reference_to_server_s = {t0_server_s!r}", ""]
+    for sensor_id, clock in clocks.items():
+        lines.append(f"[clocks.{sensor_id}]")
+        lines += [f"{key} = {toml_value(float(value))}" for key, value in clock.items()]
+        lines.append("")
+    (folder / "truth.toml").write_text("\n".join(lines))
+    _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s)
+    return folder
+
+
+def write_session_truth(scenario, poses: dict[str, np.ndarray], session: Path,
+                        names: list[str]) -> None:
+    folder = session / TRUTH
+    folder.mkdir(exist_ok=True)
+    lines = ['world = "simulated world (marker 1 is the calibration origin)"', ""]
+    for sensor_id, pose in poses.items():
+        lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = {_matrix(pose)}", ""]
+    for marker in scenario.markers:
+        lines += [f"[markers.{marker.id}]",
+                  f"world_from_marker = {_matrix(world_from_marker(marker))}",
+                  f"size_m = {marker.size_m!r}", ""]
+    (folder / "rig.toml").write_text("\n".join(lines))
+    rows = [row for name in names for row in read_steps_csv(folder / name / "steps.csv")]
+    for row in rows:
+        row["side"] = row["side"].value
+    write_steps_csv(folder / "steps.csv", [
+        {column: _cell(row.get(column)) for column in STEP_COLUMNS} for row in rows])
+
+
+def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody,
+                     t0_server_s: float) -> None:
+    rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=recording_id)
+    rec.save(path)
+    rec.send_recording_name(name)
+    rec.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    rec.log(layout.WORLD, skeleton_annotation_context(), static=True)
+    every = max(1, round(1.0 / (TRUTH_RATE_HZ * np.median(np.diff(body.times_s)))))
+    times = body.times_s[::every]
+    joints = body.joints_m[::every]
+    rec.log(layout.TRUTH_SKELETON, rr.Points3D.from_fields(show_labels=False), static=True)
+    rec.send_columns(
+        layout.TRUTH_SKELETON,
+        indexes=[rr.TimeColumn(layout.CAPTURE_TIME, timestamp=t0_server_s + times)],
+        columns=rr.Points3D.columns(
+            positions=joints.reshape(-1, 3),
+            keypoint_ids=np.tile(np.arange(N_JOINTS, dtype=np.uint16), len(times)),
+            class_ids=np.full(len(times) * N_JOINTS, layout.TRUTH_CLASS_ID, dtype=np.uint16),
+        ).partition(lengths=np.full(len(times), N_JOINTS)),
+    )
+    rec.log(layout.TRUTH_PLACEMENTS, rr.Points3D(
+        positions=[p.position_m for p in body.placements], radii=0.02,
+        colors=[(220, 50, 50) if p.side == "L" else (50, 110, 230) for p in body.placements],
+        labels=[f"true {p.side}" for p in body.placements]), static=True)
+    rec.flush()
+    rec.disconnect()
+
+
+def _shifted(step, offset_s: float):
+    return replace(step, t_s=step.t_s + offset_s)
+
+
+def _matrix(matrix: np.ndarray) -> str:
+    return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
+                           for row in matrix) + "]"
+
+
+def _cell(value) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "" if not np.isfinite(value) else f"{value:.6f}"
+    return str(value)
