@@ -49,10 +49,12 @@ class RobustFusion:
     """Weighted, outlier-rejecting fusion. `fuse(...)` sets fused_ (F, 25, 3), weights_
     (S, F, 25) (zero where a sensor was absent or rejected) and rejected_ (S, F, 25)."""
 
+    # distance_scale_m and far_leg_factor were chosen on simulated avenue walks (seed 11, ten
+    # subjects) and confirmed on others (seed 23): bench/sim_accuracy.py.
     def __init__(
         self,
-        distance_scale_m: float = 2.5,
-        far_leg_factor: float = 0.3,
+        distance_scale_m: float = 5.0,
+        far_leg_factor: float = 0.15,
         inferred_factor: float = 0.05,
         min_view_factor: float = 0.05,
         outlier_m: float = 0.10,
