@@ -3,6 +3,7 @@ fusion beats the paper's mean, two-sided beats one-sided, and robust two-sided m
 width and step time targets of issue 3 (RMS <= 1.5 cm, <= 15 ms)."""
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +14,7 @@ BENCH = Path(__file__).resolve().parents[1] / "bench" / "sim_accuracy.py"
 def load_bench():
     spec = importlib.util.spec_from_file_location("sim_accuracy", BENCH)
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
