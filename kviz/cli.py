@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_analyze(commands)
     add_reference_parser(commands)
     _add_sim(commands)
+    _add_sim_realism(commands)
     return parser
 
 
@@ -189,6 +190,30 @@ def _run_sim(args) -> int:
         print(f"{result.session_dir}: {len(result.calibration_files)} calibration captures, "
               f"{len(result.recordings)} recordings, truth/")
     return 0
+
+
+def _add_sim_realism(commands) -> None:
+    realism = commands.add_parser(
+        "sim-realism",
+        help="the simulated Kinect beside the real GIST recordings, on the same figures",
+        description="Prints the figures of simulated walks through the avenue rig beside the "
+        "same figures of the real GIST six-Kinect walks (pair disagreement, frame jitter, "
+        "spurious crossings, far-side ankle, track artefacts), then the simulated agreement "
+        "of single steps with the truth beside the paper's. docs/simulator-kinect.md.",
+    )
+    realism.add_argument("gist", nargs="?", type=Path, metavar="GIST_DIR",
+                         help="folder of GIST walks (default: the shared data)")
+    realism.add_argument("--walks", type=int, default=40, help="simulated walks")
+    realism.add_argument("--paper-walks", type=int, default=30,
+                         help="simulated walks for the agreement with truth")
+    realism.add_argument("--seed", type=int, default=1)
+    realism.set_defaults(run=_run_sim_realism)
+
+
+def _run_sim_realism(args) -> int:
+    from capture.sim.realism import run
+
+    return run(args)
 
 
 def _run_import_gist(args) -> int:

@@ -4,7 +4,7 @@ against truth.
 The walker here is a small analytic one (`analytic_walker`), independent of
 capture/sim/body.py, so that a failure points at the Kinect model: feet that stand and swing, a
 two-link leg, a trunk, swinging arms, and capsules for the limbs. One test runs the procedural
-body too (bench/sim_realism_kinect.py compares that with the GIST recordings).
+body too (capture/sim/realism.py compares that with the GIST recordings).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 spurious ankle crossings, how often the far-side ankle goes astray, and what the figures rest
 on (roughness, view bias, track artefacts).
 
-    cd /work/main && .venv/bin/python -m bench.sim_realism_kinect [--walks N] [GIST_FOLDER]
+    kviz sim-realism [GIST_FOLDER] [--walks N] [--paper-walks N] [--seed S]
 
 GIST: every human*_normal* walk; sensors 1-6 in concurrent pairs (1, 2), (3, 4), (5, 6), each
 pair in one frame. The odd sensors stand on the walker's left: in every walk they see the left
@@ -381,18 +381,22 @@ def agreement_table(errors: dict[tuple[str, str, str], np.ndarray]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str]) -> int:
-    default = Path(__file__).resolve().parents[2] / "shared" / "data" / "kinect2-gist"
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("gist", nargs="?", type=Path, default=default / "Pathological_Gaits")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("gist", nargs="?", type=Path,
+                        help="folder of GIST walks (default: the shared data)")
     parser.add_argument("--walks", type=int, default=40, help="simulated walks")
     parser.add_argument("--paper-walks", type=int, default=30, help="walks for the agreement")
     parser.add_argument("--seed", type=int, default=1)
-    args = parser.parse_args(argv)
-    real_walks = gist_walks(args.gist)
+
+
+def run(args: argparse.Namespace) -> int:
+    from kviz.demo import shared_data  # $KVIZ_SHARED_DATA, else ../shared/data
+
+    folder = args.gist or shared_data() / "kinect2-gist" / "Pathological_Gaits"
+    real_walks = gist_walks(folder)
     if not real_walks:
-        print(f"no human*_normal* walks in {args.gist}", file=sys.stderr)
-        return 1
+        print(f"kviz: error: {folder}: no human*_normal* walks", file=sys.stderr)
+        return 2
     started = time.perf_counter()
     sim_walks = simulated_walks(args.walks, args.seed)
     simulated_s = time.perf_counter() - started
@@ -401,6 +405,12 @@ def main(argv: list[str]) -> int:
           f"{len(real_walks)} GIST walks\n")
     print(agreement_table(paper_agreement(args.paper_walks, args.seed)))
     return 0
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
