@@ -31,6 +31,13 @@ FUSED_SKELETON = "world/fused/skeleton"
 # Simulated sessions: what really happened, beside what the sensors reported.
 TRUTH_SKELETON = "world/truth/skeleton"
 TRUTH_PLACEMENTS = "world/truth/placements"
+
+
+def truth_sensor(sensor_id: str) -> str:
+    """The true pose and depth frustum of a simulated sensor (not the calibrated one, which
+    lives at world/sensors/<id>)."""
+    sensor_number(sensor_id)
+    return f"world/truth/sensors/{sensor_id}"
 REFERENCE_MARKERS = "world/reference/markers"
 
 

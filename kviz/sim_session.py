@@ -143,7 +143,7 @@ def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int)
         source=f"kviz sim, seed {scenario.seed}",
         notes=("Simulated: the truth of this walk is in ../truth/" + name + "/.",)))
     write_recording_truth(staging, name, recording_id, body, t0_server_s, clocks,
-                          rng_for(scenario, name, "reference"))
+                          rng_for(scenario, name, "reference"), poses)
     return folder
 
 

@@ -25,14 +25,15 @@ from kviz import layout
 from kviz.calibration_file import toml_value
 from kviz.sensor_writer import skeleton_annotation_context
 from kviz.steps_csv import read_steps_csv, step_rows, write_steps_csv
-from kviz.vocabulary import N_JOINTS, STEP_COLUMNS
+from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS, STEP_COLUMNS
 
 TRUTH = "truth"
 TRUTH_RATE_HZ = 30.0
 
 
 def write_recording_truth(session: Path, name: str, recording_id: str, body: WalkingBody,
-                          t0_server_s: float, clocks: dict[str, dict], rng) -> Path:
+                          t0_server_s: float, clocks: dict[str, dict], rng,
+                          poses: dict[str, np.ndarray]) -> Path:
     folder = session / TRUTH / name
     folder.mkdir(parents=True)
     write_reference_c3d(folder / "reference.c3d", body, rng)
@@ -45,7 +46,7 @@ def write_recording_truth(session: Path, name: str, recording_id: str, body: Wal
         lines += [f"{key} = {toml_value(float(value))}" for key, value in clock.items()]
         lines.append("")
     (folder / "truth.toml").write_text("\n".join(lines))
-    _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s)
+    _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s, poses)
     return folder
 
 
@@ -69,12 +70,21 @@ def write_session_truth(scenario, poses: dict[str, np.ndarray], session: Path,
 
 
 def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody,
-                     t0_server_s: float) -> None:
+                     t0_server_s: float, poses: dict[str, np.ndarray]) -> None:
     rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=recording_id)
     rec.save(path)
     rec.send_recording_name(name)
     rec.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(layout.WORLD, skeleton_annotation_context(), static=True)
+    for sensor_id, pose in poses.items():  # the rig as it truly stands
+        entity = layout.truth_sensor(sensor_id)
+        rec.log(entity, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]),
+                static=True)
+        rec.log(entity, rr.Pinhole(image_from_camera=DEPTH_INTRINSICS.matrix(),
+                                   resolution=[DEPTH_INTRINSICS.width_px,
+                                               DEPTH_INTRINSICS.height_px],
+                                   camera_xyz=rr.ViewCoordinates.LUF, image_plane_distance=0.3),
+                static=True)
     every = max(1, round(1.0 / (TRUTH_RATE_HZ * np.median(np.diff(body.times_s)))))
     times = body.times_s[::every]
     joints = body.joints_m[::every]
