@@ -10,7 +10,6 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -18,6 +17,7 @@ import numpy as np
 
 from kviz.errors import file_error
 from kviz.store import CALIBRATION_DIR
+from kviz.toml_file import read_toml
 from kviz.vocabulary import is_sensor_id
 
 CALIBRATION_NAME = "calibration.toml"
@@ -54,12 +54,7 @@ def calibration_path(session_dir: Path) -> Path:
 
 def read_calibration(path: Path) -> Calibration:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise file_error(path, "missing: calibrate the session first (kviz calibrate)") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
-        raise file_error(path, f"not valid TOML ({error})") from None
+    data = read_toml(path, missing="missing: calibrate the session first (kviz calibrate)")
     sensors = {}
     for sensor_id, table in dict(data.get("sensors", {})).items():
         if not is_sensor_id(sensor_id):

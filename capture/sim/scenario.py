@@ -15,13 +15,13 @@ y = 0; the walker's left is +Y.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
 from kviz.errors import file_error
+from kviz.toml_file import read_toml
 from kviz.vocabulary import is_sensor_id
 
 # The paper's avenue (Figure 4): three rows 2.5 m apart, two sensors per row 2 m apart, each
@@ -161,13 +161,7 @@ def default_subjects(n: int, seed: int) -> tuple[SubjectSpec, ...]:
 
 def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise file_error(path, "no such scenario file") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
-        raise file_error(path, f"not valid TOML ({error})") from None
-    return scenario_from_dict(data, path)
+    return scenario_from_dict(read_toml(path, missing="no such scenario file"), path)
 
 
 def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
