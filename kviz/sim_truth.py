@@ -6,8 +6,11 @@
     truth/<walk>/steps.csv         the walk's true steps
     truth/<walk>/truth.toml        clocks: each client's true offset and drift, and where the
                                    reference's clock sits on the server's
-    truth/<walk>/truth.rrd         the true skeleton and placements, under the walk's recording
-                                   id, so that it opens beside what the sensors reported
+    truth/<walk>/truth.rrd         the true skeleton, placements and rig poses, under the walk's
+                                   recording id, so that it opens beside what the sensors
+                                   reported (its world_from_sensor at world/sensors/<id> places
+                                   their skeletons; open it instead of, not with, an
+                                   analysis.rrd made from a calibration)
 """
 
 from __future__ import annotations
@@ -77,9 +80,12 @@ def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody
     rec.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(layout.WORLD, skeleton_annotation_context(), static=True)
     for sensor_id, pose in poses.items():  # the rig as it truly stands
+        transform = rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3])
+        # Also where the sensor files' skeletons hang, so that opening a walk with its truth
+        # shows the six skeletons in the world before any calibration exists.
+        rec.log(layout.sensor(sensor_id), transform, static=True)
         entity = layout.truth_sensor(sensor_id)
-        rec.log(entity, rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]),
-                static=True)
+        rec.log(entity, transform, static=True)
         rec.log(entity, rr.Pinhole(image_from_camera=DEPTH_INTRINSICS.matrix(),
                                    resolution=[DEPTH_INTRINSICS.width_px,
                                                DEPTH_INTRINSICS.height_px],
