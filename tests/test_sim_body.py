@@ -20,6 +20,7 @@ from capture.sim.truth import WALKWAY_FRAME, true_steps, write_reference_c3d
 from gait.extract import GaitExtractor
 from gait.mocap import read_mocap
 from kviz.cli import main
+from kviz.errors import KvizError
 from kviz.vocabulary import BONES, N_JOINTS, GaitEvent, Joint, Side
 
 PIG_LABELS = ("LASI", "RASI", "LPSI", "RPSI", "LKNE", "RKNE", "LANK", "RANK", "LHEE", "RHEE",
@@ -221,9 +222,9 @@ def test_generation_is_fast():
     assert time.perf_counter() - start < 0.5
 
 
-def test_motion_from_mocap_is_refused_clearly():
+def test_a_missing_mocap_file_is_a_one_line_error():
     subject = dataclasses.replace(SUBJECTS[0], motion="../shared/data/mocap/walk.c3d")
-    with pytest.raises(NotImplementedError, match="motion from mocap"):
+    with pytest.raises(KvizError, match="no such mocap file"):
         walk_body(subject, WALK, np.random.default_rng(0))
 
 

@@ -64,10 +64,9 @@ class WalkingBody(BodyMotion):
 def walk_body(subject: SubjectSpec, recordings: RecordingsSpec, rng: np.random.Generator,
               rate_hz: float = 240.0) -> WalkingBody:
     if subject.motion is not None:
-        raise NotImplementedError(
-            f"motion from mocap: subject {subject.id} asks for {subject.motion!r}, but mapping "
-            "a real mocap trial onto the 25 Kinect joints is not built yet; leave `motion` "
-            "out to use the procedural gait")
+        from capture.sim.mocap_body import mocap_walk_body  # it builds on this module
+
+        return mocap_walk_body(subject, recordings, rng, rate_hz)
     body = scaled_body(subject.height_m)
     n_steps = int(np.ceil(recordings.walk_length_m / subject.step_length_m)) + EXTRA_STEPS
     plan = plan_steps(subject, recordings, rng, n_steps)
