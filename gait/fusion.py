@@ -134,7 +134,10 @@ class RobustFusion:
         if positions.shape[0] >= 2:
             two = n_present == 2
             pair_far = _pair_spread(positions, present) > self.outlier_m
-            weakest = weights == np.where(present, weights, np.inf).min(axis=0)
+            lowest = np.where(present, weights, np.inf).min(axis=0)
+            highest = np.where(present, weights, -np.inf).max(axis=0)
+            # Of two equal weights neither is known to be worse: keep both (their mean).
+            weakest = (weights == lowest) & (lowest < highest)
             rejected |= present & two & pair_far & weakest
         return rejected
 

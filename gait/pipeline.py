@@ -108,13 +108,16 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
             ) -> GaitAnalysis:
     if not sensors:
         raise AnalysisError("no sensors to analyse")
-    t_first = min(float(s.times_s[0]) for s in sensors if len(s.times_s))
-    t_last = max(float(s.times_s[-1]) for s in sensors if len(s.times_s))
+    seen = [s for s in sensors if len(s.times_s)]
+    if not seen:
+        raise AnalysisError("no sensor reported a skeleton")
+    t_first = min(float(s.times_s[0]) for s in seen)
+    t_last = max(float(s.times_s[-1]) for s in seen)
     grid_s = time_grid(t_first, t_last, options.rate_hz)
     ids = tuple(s.sensor_id for s in sensors)
     tracked, inferred = _on_grid_all(sensors, grid_s, options.clock_offsets_s, options)
     # The walking direction comes from every sensor's pelvis: it decides left and right.
-    frame = walking_frame(fuse_mean(tracked)[:, Joint.SPINE_BASE])
+    frame = _walking_frame(fuse_mean(tracked)[:, Joint.SPINE_BASE])
     offsets, applied = None, dict(options.clock_offsets_s)
     if ResidualOffsets(options.residual_offsets) is not ResidualOffsets.IGNORE:
         offsets = SensorOffsets().fit(ids, [grid_s] * len(ids), list(tracked), frame)
@@ -128,7 +131,7 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
     fused, weights = _fuse(options, tracked[index], inferred[index],
                            [sensors[i] for i in index], frame)
     fused = lowpass(fused, options.rate_hz, options.cutoff_hz)
-    frame = walking_frame(fused[:, Joint.SPINE_BASE])
+    frame = _walking_frame(fused[:, Joint.SPINE_BASE])
     gait = GaitExtractor(
         exclude_first_left_step=options.exclude_first_left_step,
         exclude_first_right_stride=options.exclude_first_right_stride,
@@ -139,6 +142,13 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
         world_tracked_m=tracked, world_inferred_m=inferred, fused_m=fused, weights=weights,
         frame=frame, gait=gait, options=options, offsets=offsets, applied_offsets_s=applied,
     )
+
+
+def _walking_frame(pelvis_m: np.ndarray) -> WalkingFrame:
+    try:
+        return walking_frame(pelvis_m)
+    except ValueError as error:
+        raise AnalysisError(f"no walking direction: {error}") from None
 
 
 def _on_grid_all(sensors, grid_s, clock_offsets_s, options):
@@ -183,6 +193,9 @@ def _subset(ids: tuple[str, ...], sides: dict[str, str], wanted) -> tuple[str, .
         if not chosen:
             raise AnalysisError(f"no sensor is on the {wanted} of the walking direction")
         return chosen
+    if not wanted or len(set(wanted)) != len(wanted):
+        raise AnalysisError(f"sensor list {','.join(wanted) or '(empty)'}: give each sensor "
+                            "once, e.g. K1,K2")
     missing = [s for s in wanted if s not in ids]
     if missing:
         raise AnalysisError(f"sensors {', '.join(missing)} are not in this recording "

@@ -19,7 +19,7 @@ from gait.steps import Step
 from kviz.analysis_log import write_analysis_rrd
 from kviz.errors import KvizError, file_error
 from kviz.recording import Recording
-from kviz.steps_csv import step_rows, write_steps_csv
+from kviz.steps_csv import step_records, step_rows, write_steps_csv
 
 ANALYSIS_NAME = "analysis.rrd"
 STEPS_NAME = "steps.csv"
@@ -48,8 +48,8 @@ class AnalysisReport:
             "walking_speed_m_s": _finite_or_none(gait.walking_speed_m_s_),
             "n_crossings": len(gait.crossings_),
             "residual_offsets": offsets_json(self.analysis),
-            "steps": step_rows(self.steps, self.recording.name,
-                               self.recording.manifest.subject or ""),
+            "steps": step_records(self.steps, self.recording.name,
+                                  self.recording.manifest.subject or ""),
             "warnings": list(self.warnings),
         }
 

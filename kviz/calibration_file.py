@@ -56,9 +56,14 @@ def read_calibration(path: Path) -> Calibration:
     path = Path(path)
     data = read_toml(path, missing="missing: calibrate the session first (kviz calibrate)")
     sensors = {}
-    for sensor_id, table in dict(data.get("sensors", {})).items():
+    tables = data.get("sensors", {})
+    if not isinstance(tables, dict):
+        raise file_error(path, "sensors: expected [sensors.<id>] tables")
+    for sensor_id, table in tables.items():
         if not is_sensor_id(sensor_id):
             raise file_error(path, f"bad sensor id {sensor_id!r}")
+        if not isinstance(table, dict):
+            raise file_error(path, f"sensor {sensor_id}: expected a table")
         matrix = _rigid_matrix(table.get("world_from_sensor"), path, sensor_id)
         quality = {k: v for k, v in table.items() if k != "world_from_sensor"}
         sensors[sensor_id] = SensorCalibration(matrix, quality)

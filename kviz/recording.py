@@ -14,8 +14,9 @@ from kviz.calibration_file import (
     identity_calibration,
     read_calibration,
 )
+from kviz.errors import file_error
 from kviz.manifest import Frame, Manifest, RecordingState, read_manifest, verify_files
-from kviz.sensor_reader import SkeletonStream, read_skeletons
+from kviz.sensor_reader import SensorRrd, SkeletonStream
 
 
 @dataclass
@@ -61,7 +62,11 @@ class Recording:
     def skeletons(self, sensor_id: str) -> SkeletonStream:
         """One sensor's skeletons as stored: sensor frame, all tracking states."""
         entry = self.manifest.sensors[sensor_id]
-        return read_skeletons(self.path / entry.file, sensor_id)
+        sensor_file = SensorRrd(self.path / entry.file, sensor_id)
+        if sensor_file.recording_id != self.manifest.recording_id:
+            raise file_error(sensor_file.path, "recording id differs from the manifest's: a "
+                             "file of another recording?")
+        return sensor_file.skeletons()
 
     def sensor_skeletons(self) -> list[SensorSkeletons]:
         """Every sensor's skeletons with its world_from_sensor, ready for gait.pipeline."""

@@ -57,7 +57,7 @@ def run_reference(args) -> int:
     from gait.extract import GaitExtractor
     from gait.mocap import read_mocap
     from gait.reference import AnklePoint, ReferenceOptions, ankle_points, extract_from_ankles
-    from kviz.steps_csv import step_rows, write_steps_csv
+    from kviz.steps_csv import step_records, step_rows, write_steps_csv
 
     if args.out is not None and args.out.exists() and not args.force:
         raise file_error(args.out, "exists already; nothing was overwritten (use --force)")
@@ -74,7 +74,9 @@ def run_reference(args) -> int:
     if args.out is not None:
         write_steps_csv(args.out, rows, replace=args.force)
     if args.json:
-        print(json.dumps(_summary(args, trial, ankles, gait, rows), indent=2))
+        records = step_records(gait.steps_, recording=args.mocap_file.stem,
+                               subject=trial.subject)
+        print(json.dumps(_summary(args, trial, ankles, gait, records), indent=2))
     else:
         _print_table(args, trial, ankles, gait)
     return 0

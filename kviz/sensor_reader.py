@@ -80,6 +80,10 @@ class SensorRrd:
         if not self.has(entity):
             raise file_error(self.path, f"no skeleton stream for sensor {self.sensor_id}")
         table = self._rrd.table(layout.CAPTURE_TIME, entity)
+        if table.num_rows == 0 or layout.column(entity, "Points3D:positions") not in (
+                table.column_names):  # a sensor that saw nobody
+            return SkeletonStream(self.sensor_id, np.zeros(0), np.zeros((0, N_JOINTS, 3)),
+                                  np.zeros((0, N_JOINTS), np.uint8))
         positions = _column(table, entity, "Points3D:positions", self.path)
         states = _column(table, entity, layout.TRACKING_STATE, self.path)
         for name, column in (("positions", positions), ("tracking states", states)):

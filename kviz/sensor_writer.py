@@ -144,6 +144,10 @@ class SensorRrdWriter:
         frame (NaN where the sensor gave nothing), states (n, 25) TrackingState values."""
         times_s, positions_m, states = check_skeleton_arrays(times_s, positions_m, states)
         n_frames = times_s.shape[0]
+        entity = layout.sensor_skeleton(self.sensor_id)
+        # The class label ("K3") would otherwise be printed beside each of the 25 joints; and
+        # a sensor that saw nobody still has its (empty) skeleton stream in the file.
+        self._rec.log(entity, rr.Points3D.from_fields(show_labels=False), static=True)
         if n_frames == 0:
             return
         class_id = layout.skeleton_class_id(self.sensor_id)
@@ -156,9 +160,6 @@ class SensorRrdWriter:
         tracking = rr.AnyValues.columns(
             **{layout.TRACKING_STATE: states.reshape(-1)}
         ).partition(lengths=lengths)
-        entity = layout.sensor_skeleton(self.sensor_id)
-        # The class label ("K3") would otherwise be printed beside each of the 25 joints.
-        self._rec.log(entity, rr.Points3D.from_fields(show_labels=False), static=True)
         self._rec.send_columns(
             entity,
             indexes=[rr.TimeColumn(layout.CAPTURE_TIME, timestamp=times_s)],

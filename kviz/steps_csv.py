@@ -54,6 +54,8 @@ def read_steps_csv(path: Path) -> list[dict]:
 
 
 def _parse_row(row: dict, path: Path, line: int) -> dict:
+    if None in row or None in row.values():
+        raise KvizError(f"{path}:{line}: truncated or overlong row")
     try:
         parsed = dict(row)
         parsed["side"] = Side(row["side"])
@@ -64,3 +66,14 @@ def _parse_row(row: dict, path: Path, line: int) -> dict:
         return parsed
     except ValueError as error:
         raise KvizError(f"{path}:{line}: {error}") from None
+
+
+def step_records(steps: list[Step], recording: str = "", subject: str = "") -> list[dict]:
+    """The steps as JSON-ready dicts: numbers as floats, null where undefined."""
+    return [
+        {"recording": recording, "subject": subject, "side": step.side.value,
+         "index": step.index,
+         **{c: (getattr(step, c) if math.isfinite(getattr(step, c)) else None)
+            for c in _FLOAT_COLUMNS}}
+        for step in steps
+    ]

@@ -112,6 +112,8 @@ def staged_recording(recording_dir: Path) -> Iterator[Path]:
     without an error. An existing, non-empty destination is an error and stays untouched."""
     recording_dir = Path(recording_dir)
     check_name(recording_dir.name, "recording")
+    if recording_dir.exists() and not recording_dir.is_dir():
+        raise file_error(recording_dir, "exists and is not a folder; nothing was overwritten")
     if recording_dir.exists() and any(recording_dir.iterdir()):
         raise file_error(recording_dir, "exists and is not empty; nothing was overwritten")
     staging = recording_dir.with_name(recording_dir.name + _STAGING_SUFFIX)

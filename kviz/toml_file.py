@@ -17,3 +17,5 @@ def read_toml(path: Path, missing: str = "no such file") -> dict:
         raise file_error(path, missing) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise file_error(path, f"not valid TOML ({error})") from None
+    except OSError as error:
+        raise file_error(path, f"unreadable ({error.strerror})") from None

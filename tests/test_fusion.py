@@ -83,3 +83,11 @@ def test_inferred_joints_fill_in_only_where_nobody_tracks():
     tracked[0, :, Joint.ANKLE_RIGHT] = np.nan  # now nobody tracks it
     fusion = RobustFusion().fuse(tracked, inferred, np.full((2, 3), np.nan), FRAME)
     np.testing.assert_allclose(fusion.fused_[:, Joint.ANKLE_RIGHT, 0], 0.3)
+
+
+def test_two_equally_weighted_sensors_that_disagree_are_both_kept():
+    """Imported data has no sensor positions, so every weight ties: nobody may be dropped."""
+    sensors = np.stack([body(x=0.0), body(x=0.15)])
+    fusion = RobustFusion().fuse(sensors, None, np.full((2, 3), np.nan), FRAME)
+    assert not fusion.rejected_.any()
+    np.testing.assert_allclose(fusion.fused_[..., 0], 0.075)

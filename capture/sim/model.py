@@ -16,6 +16,8 @@ def look_at(position_m, target_m, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     """
     position = np.asarray(position_m, dtype=np.float64)
     forward = np.asarray(target_m, dtype=np.float64) - position
+    if not np.linalg.norm(forward) > 1e-9:
+        raise ValueError(f"a sensor at {position_m} looks at its own position {target_m}")
     forward /= np.linalg.norm(forward)
     left = np.cross(np.asarray(up, dtype=np.float64), forward)
     if np.linalg.norm(left) < 1e-9:

@@ -20,7 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kviz.errors import file_error
+from capture.sim.model import look_at
+from kviz.errors import KvizError, file_error
+from kviz.store import check_name
 from kviz.toml_file import read_toml
 from kviz.vocabulary import is_sensor_id
 
@@ -167,7 +169,8 @@ def load_scenario(path: str | Path) -> Scenario:
 def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     where = source or "scenario"
     _only(data, {"seed", "rig", "subjects", "recordings", "n_subjects"}, where, "")
-    seed = int(data.get("seed", 0))
+    seed = _typed(data.get("seed", 0), "int", where, "seed")
+    n_subjects = _typed(data.get("n_subjects", 1), "int", where, "n_subjects")
     rig = data.get("rig", {})
     _only(rig, {"preset", "sensors", "markers"}, where, "rig: ")
     preset = rig.get("preset")
@@ -184,9 +187,30 @@ def scenario_from_dict(data: dict, source: Path | None = None) -> Scenario:
     if "subjects" in data:
         subjects = tuple(_build(SubjectSpec, s, where, "subjects") for s in data["subjects"])
     else:
-        subjects = default_subjects(int(data.get("n_subjects", 1)), seed)
+        subjects = default_subjects(n_subjects, seed)
     recordings = _build(RecordingsSpec, data.get("recordings", {}), where, "recordings")
+    _check_subjects(subjects, recordings, where)
     return Scenario(seed, preset, sensors, markers, subjects, recordings, source)
+
+
+def _check_subjects(subjects, recordings, where) -> None:
+    if not subjects:
+        raise file_error(where, "no subjects (give [[subjects]] or n_subjects >= 1)")
+    ids = [s.id for s in subjects]
+    for subject_id in ids:
+        try:
+            check_name(subject_id, "subject")  # it names folders: nothing may escape
+        except KvizError as error:
+            raise file_error(where, f"subjects: {error}") from None
+    if len(set(ids)) != len(ids):
+        raise file_error(where, f"subjects: ids must be unique, got {ids}")
+    for subject in subjects:
+        for name in ("step_length_m", "step_width_m", "step_time_s", "height_m"):
+            if not getattr(subject, name) > 0:
+                raise file_error(where, f"subjects: {subject.id}: {name} must be > 0")
+    if recordings.trials_per_subject < 1 or recordings.calibration_frames < 1:
+        raise file_error(where, "recordings: trials_per_subject and calibration_frames must "
+                         "be >= 1")
 
 
 def _check_rig(sensors, markers, where) -> None:
@@ -200,6 +224,11 @@ def _check_rig(sensors, markers, where) -> None:
         raise file_error(where, "rig: no marker with id 1, which fixes the world frame")
     if any(not 0 <= m.id <= 5 for m in markers):
         raise file_error(where, "rig: LiveScan3D markers have ids 0 to 5")
+    for sensor in sensors:
+        try:
+            look_at(sensor.position_m, sensor.look_at_m)
+        except ValueError as error:
+            raise file_error(where, f"rig: sensor {sensor.id}: {error}") from None
 
 
 def _only(table: dict, allowed: set[str], where, prefix: str) -> None:
@@ -209,13 +238,43 @@ def _only(table: dict, allowed: set[str], where, prefix: str) -> None:
 
 
 def _build(cls, table: dict, where, name: str, tuple_fields: frozenset | set = frozenset()):
-    known = {f.name for f in fields(cls)}
-    _only(table, known, where, f"{name}: ")
-    values = {k: tuple(float(x) for x in v) if k in tuple_fields else v for k, v in table.items()}
-    for key in tuple_fields:
-        if key in values and len(values[key]) != 3:
-            raise file_error(where, f"{name}: {key} must have 3 numbers")
+    if not isinstance(table, dict):
+        raise file_error(where, f"{name}: expected a table")
+    known = {f.name: f.type for f in fields(cls)}
+    _only(table, set(known), where, f"{name}: ")
+    values = {}
+    for key, value in table.items():
+        if key in tuple_fields:
+            if not (isinstance(value, list) and len(value) == 3
+                    and all(_is_number(x) for x in value)):
+                raise file_error(where, f"{name}: {key} must be 3 numbers, got {value!r}")
+            values[key] = tuple(float(x) for x in value)
+        else:
+            values[key] = _typed(value, known[key], where, f"{name}: {key}")
     try:
         return cls(**values)
     except TypeError as error:
         raise file_error(where, f"{name}: {error}") from None
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+
+
+def _typed(value, annotation: str, where, what: str):
+    """A scenario value checked against its field's annotation (str, int, float, bool)."""
+    wanted = str(annotation)
+    if wanted.startswith("float"):
+        ok = _is_number(value)
+        value = float(value) if ok else value
+    elif wanted.startswith("int"):
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif wanted.startswith("bool"):
+        ok = isinstance(value, bool)
+    elif wanted.startswith("str"):
+        ok = isinstance(value, str)
+    else:
+        ok = True
+    if not ok:
+        raise file_error(where, f"{what}: expected {wanted}, got {value!r}")
+    return value
