@@ -7,12 +7,14 @@ Times are absolute, as in the files' event annotations: sample i lies at
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from gait.c3d_check import check_c3d_parameters
 from kviz.errors import KvizError, file_error
 from kviz.vocabulary import Side
 
@@ -107,7 +109,9 @@ class MocapTrial:
         return self.positions_m[:, self.labels.index(label), :]
 
 
-def read_mocap(path: str | Path) -> MocapTrial:
+def read_mocap(path: str | Path, min_rate_hz: float | None = None) -> MocapTrial:
+    """min_rate_hz: the point rate must lie above it; by default twice the reference path's
+    low-pass cut-off (gait.smoothing.CUTOFF_HZ), which cannot filter slower samples."""
     path = Path(path)
     readers = {".c3d": read_c3d, ".trc": read_trc}
     reader = readers.get(path.suffix.lower())
@@ -116,6 +120,13 @@ def read_mocap(path: str | Path) -> MocapTrial:
     if not path.is_file():
         raise file_error(path, "no such file")
     trial = reader(path)
+    if min_rate_hz is None:
+        from gait.smoothing import CUTOFF_HZ  # here: it brings scipy, the CLI's start does not
+
+        min_rate_hz = 2 * CUTOFF_HZ
+    if not trial.rate_hz > min_rate_hz:
+        raise file_error(path, f"point rate {trial.rate_hz:g} Hz is too low: the reference path "
+                               f"needs above {min_rate_hz:g} Hz (twice its low-pass cut-off)")
     if trial.n_frames == 0 or not np.isfinite(trial.positions_m).any():
         raise file_error(path, "no frames with marker data")
     return trial
@@ -140,6 +151,7 @@ def read_c3d(path: Path) -> MocapTrial:
     import ezc3d  # only here: TRC readers and the rest of gait/ never need it
 
     check_c3d_complete(path)
+    check_c3d_parameters(path)  # ezc3d allocates without bound on a garbled parameter section
     try:
         c3d = ezc3d.c3d(str(path))
     except (OSError, RuntimeError, ValueError) as error:
@@ -214,7 +226,7 @@ def _c3d_labels(point: dict, n_markers: int) -> tuple[str, ...]:
 def _c3d_rate_hz(c3d: dict, path: Path) -> float:
     rate = c3d["parameters"]["POINT"].get("RATE", {}).get("value", [])
     rate_hz = float(rate[0]) if len(rate) else float(c3d["header"]["points"]["frame_rate"])
-    if not rate_hz > 0:
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise file_error(path, f"bad point rate {rate_hz} Hz")
     return rate_hz
 
@@ -275,6 +287,8 @@ def read_trc(path: Path) -> MocapTrial:
         expected_frames = int(header.get("NumFrames", len(rows)))
     except (KeyError, ValueError):
         raise file_error(path, "bad TRC header: no DataRate / NumFrames") from None
+    if not (math.isfinite(rate_hz) and rate_hz > 0):
+        raise file_error(path, f"bad TRC DataRate {header['DataRate']!r}: expected a rate in Hz")
     if len(rows) < expected_frames:
         raise file_error(path, f"truncated TRC: {len(rows)} of {expected_frames} frames")
     positions = rows[:, 2:].reshape(len(rows), len(names), 3)

@@ -35,9 +35,12 @@ class OpenedRrd:
         }
 
     def table(self, index: str, entity_path: str) -> pa.Table:
-        """All rows of one entity on one timeline, sorted by time."""
+        """All rows of one entity on one timeline, sorted by time (none if nothing in the file
+        is on that timeline, e.g. a sensor that saw nobody)."""
         from datafusion import col
 
+        if index not in {c.name for c in self.store.schema().index_columns()}:
+            return pa.table({index: pa.array([], type=pa.timestamp("ns"))})
         view = self.store.reader(index=index, contents=f"/{entity_path}")
         return view.sort(col(index)).to_arrow_table()
 
