@@ -76,15 +76,18 @@ def write_outputs(report: AnalysisReport, *, replace: bool = False) -> tuple[Pat
     for path in (rrd_path, csv_path):
         if path.exists() and not replace:
             raise file_error(path, "exists already; nothing was overwritten (use --force)")
-    temporary = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
+    # Both are written aside first and put in place together: a failure leaves the old pair.
+    temporary_rrd = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
+    temporary_csv = csv_path.with_name(f".{STEPS_NAME}.new")
     write_analysis_rrd(
-        temporary, recording.manifest.recording_id, recording.name, report.analysis,
+        temporary_rrd, recording.manifest.recording_id, recording.name, report.analysis,
         summary_markdown(report), residual_offsets_s=estimated_offsets_s(report.analysis),
         blueprint=gait_blueprint(list(report.analysis.sensor_ids)),
     )
-    temporary.replace(rrd_path)
-    write_steps_csv(csv_path, step_rows(report.steps, recording.name,
-                                        recording.manifest.subject or ""), replace=replace)
+    write_steps_csv(temporary_csv, step_rows(report.steps, recording.name,
+                                             recording.manifest.subject or ""), replace=True)
+    temporary_rrd.replace(rrd_path)
+    temporary_csv.replace(csv_path)
     return rrd_path, csv_path
 
 

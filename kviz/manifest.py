@@ -188,6 +188,10 @@ def _sensor_entry_from_dict(entry: object, sensor_id: str, path: Path) -> Sensor
     if not isinstance(entry, dict):
         raise file_error(path, f"sensor {sensor_id}: not a JSON object")
     _check_fields(entry, _SENSOR_TYPES, path, f"sensor {sensor_id}: ")
+    file = Path(entry["file"])
+    if file.is_absolute() or ".." in file.parts:
+        raise file_error(path, f"sensor {sensor_id}: file {entry['file']!r} must lie inside the "
+                         "recording folder")
     fields = dict(entry)
     fields["tracking_states"] = TrackingStates(fields.get("tracking_states", "sensor"))
     return SensorEntry(**fields)

@@ -84,6 +84,8 @@ def test_size_mismatch_and_missing_file(tmp_path):
         (lambda d: d["sensors"]["K1"].pop("frames"), "sensor K1: missing field 'frames'"),
         (lambda d: d["sensors"]["K1"].update(size_bytes="12"), "'size_bytes' has the wrong type"),
         (lambda d: d.update(sensors=[]), "'sensors' has the wrong type"),
+        (lambda d: d["sensors"]["K1"].update(file="/elsewhere/K1.rrd"), "inside the recording"),
+        (lambda d: d["sensors"]["K1"].update(file="../other/K1.rrd"), "inside the recording"),
     ],
 )
 def test_bad_manifests_are_one_line_errors(tmp_path, edit, fault):
