@@ -1,4 +1,5 @@
-"""`kviz demo`, for now: a real six-Kinect GIST walk imported into the store, checked, summarised.
+"""`kviz demo`, for now: a real six-Kinect GIST walk imported into the store, checked, summarised,
+and each of its concurrent sensor pairs analysed (residual clock offsets corrected).
 
 The simulated six-sensor avenue demo (calibrate, record, analyse, compare) replaces this once
 the simulator, calibration and gait stages exist (issues 4-7). Until then the demo runs what
@@ -11,15 +12,19 @@ import os
 import sys
 from pathlib import Path
 
+from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets
+from kviz.analysis import analyse_recording, write_outputs
 from kviz.errors import file_error
 from kviz.gist_import import import_gist
 from kviz.inspect import recording_summary
-from kviz.report import print_recording
+from kviz.recording import Recording
+from kviz.report import print_analysis, print_recording
 from kviz.store import create_session, data_root, is_recording_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA_ENV = "KVIZ_SHARED_DATA"
 DEMO_WALK = Path("kinect2-gist/Pathological_Gaits/human1_normal1")
+GIST_PAIRS = (("K1", "K2"), ("K3", "K4"), ("K5", "K6"))  # concurrent, one frame per pair
 
 
 def shared_data() -> Path:
@@ -39,7 +44,25 @@ def run_demo(root: Path | None = None, walk: Path | None = None) -> int:
         import_gist(walk, recording_dir)
         print(f"imported {walk} -> {recording_dir}")
     print_recording(recording_summary(recording_dir))
-    print("\nopen it in the Rerun viewer (six skeletons with bones, on one timeline):")
+    _analyse_pairs(recording_dir)
+    print("\nopen it in the Rerun viewer (six skeletons with bones, the K1+K2 analysis):")
     rerun = Path(sys.executable).parent / "rerun"
     print(f"  {rerun} {recording_dir}/*.rrd")
     return 0
+
+
+def _analyse_pairs(recording_dir: Path) -> None:
+    """The GIST sensors come in concurrent pairs, each pair in a frame of its own: fuse each
+    pair on its own. The first pair's analysis is written (once) beside the recording."""
+    recording = Recording.open(recording_dir)
+    for pair in GIST_PAIRS:
+        options = AnalysisOptions(fusion=FusionMethod.ROBUST, sensors=pair,
+                                  residual_offsets=ResidualOffsets.CORRECT,
+                                  exclude_first_left_step=False,
+                                  exclude_first_right_stride=False)
+        report = analyse_recording(recording, options)
+        print()
+        print_analysis(report)
+        if pair == GIST_PAIRS[0] and not (recording_dir / "analysis.rrd").exists():
+            for path in write_outputs(report):
+                print(f"wrote {path}")

@@ -105,6 +105,10 @@ def test_demo_imports_once_and_reports(tmp_path, gist_walk):
     first = run("demo", "--root", tmp_path, "--walk", gist_walk)
     assert first.returncode == 0, first.stderr
     assert "imported" in first.stdout and "rerun " in first.stdout
+    for pair in ("K1, K2", "K3, K4", "K5, K6"):
+        assert f"robust fusion of {pair}" in first.stdout
+    assert len(list(tmp_path.rglob("analysis.rrd"))) == 1
+    assert len(list(tmp_path.rglob("steps.csv"))) == 1
     again = run("demo", "--root", tmp_path, "--walk", gist_walk)
     assert again.returncode == 0 and "exists already" in again.stdout
     assert len(list(tmp_path.rglob("manifest.json"))) == 1
