@@ -9,9 +9,13 @@ import numpy as np
 from kviz import layout
 from kviz.errors import file_error
 from kviz.manifest import read_manifest, verify_files
-from kviz.sensor_reader import SensorRrd, SkeletonStream
+from kviz.rrd_files import OpenedRrd, open_rrd
+from kviz.sensor_reader import SensorRrd, SkeletonStream, sensors_in
 from kviz.store import is_recording_dir
 from kviz.vocabulary import TrackingState
+
+# Files with these hold an analysis or a truth, not one sensor's streams.
+ANALYSIS_ENTITIES = {layout.FUSED_SKELETON, layout.TRUTH_SKELETON}
 
 
 def skeleton_summary(stream: SkeletonStream) -> dict:
@@ -46,6 +50,14 @@ def rrd_summary(path: Path, sensor_id: str | None = None) -> dict:
     summary.update(sensor_file.image_counts())
     summary["recording_id"] = sensor_file.recording_id
     return summary
+
+
+def contents_summary(opened: OpenedRrd) -> dict:
+    """Any kviz .rrd that is not one sensor's (analysis.rrd, truth.rrd): what it holds."""
+    entities = sorted(opened.entity_paths())
+    timelines = sorted(c.name for c in opened.store.schema().index_columns())
+    return {"file": str(opened.path), "recording_id": opened.recording_id,
+            "sensors": sensors_in(opened), "timelines": timelines, "entities": entities}
 
 
 def recording_summary(recording_dir: Path, *, verify: bool = True) -> dict:
@@ -83,7 +95,10 @@ def inspect_path(path: Path, *, verify: bool = True) -> dict:
     """A summary of a recording folder, a single `.rrd`, or every recording below a folder."""
     path = Path(path)
     if path.is_file():
-        return {"kind": "rrd", **rrd_summary(path)}
+        opened = open_rrd(path)
+        if len(sensors_in(opened)) == 1 and not opened.entity_paths() & ANALYSIS_ENTITIES:
+            return {"kind": "rrd", **rrd_summary(path)}
+        return {"kind": "rrd", **contents_summary(opened)}
     if is_recording_dir(path):
         return recording_summary(path, verify=verify)
     if not path.is_dir():

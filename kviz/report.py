@@ -16,6 +16,11 @@ def print_summary(summary: dict) -> None:
             print_recording(recording)
     elif summary["kind"] == "recording":
         print_recording(summary)
+    elif "entities" in summary:
+        _console.print(f"[bold]{summary['file']}[/bold]  recording id {summary['recording_id']}")
+        _console.print(f"  timelines: {', '.join(summary['timelines']) or '(static only)'}")
+        for entity in summary["entities"]:
+            _console.print(f"  {entity}")
     else:
         _console.print(f"[bold]{summary['file']}[/bold]  recording id {summary['recording_id']}")
         _console.print(sensor_table([summary]))

@@ -109,6 +109,9 @@ def test_demo_imports_once_and_reports(tmp_path, gist_walk):
         assert f"robust fusion of {pair}" in first.stdout
     assert len(list(tmp_path.rglob("analysis.rrd"))) == 1
     assert len(list(tmp_path.rglob("steps.csv"))) == 1
+    analysis = json.loads(run("inspect", next(tmp_path.rglob("analysis.rrd")), "--json").stdout)
+    assert "world/fused/skeleton" in analysis["entities"] and analysis["sensors"] == []
+    assert "frame" in analysis["timelines"]
     again = run("demo", "--root", tmp_path, "--walk", gist_walk)
     assert again.returncode == 0 and "exists already" in again.stdout
     assert len(list(tmp_path.rglob("manifest.json"))) == 1
