@@ -34,6 +34,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
 
+import networkx as nx
 import numpy as np
 
 from gait.resample import MAX_GAP_S
@@ -221,20 +222,14 @@ def combine_pair_offsets(
 
 
 def _groups(n_sensors: int, edges: Sequence[tuple[int, int]]) -> np.ndarray:
-    """Connected components of the sensors under the given edges; -1 for isolated sensors."""
-    label = list(range(n_sensors))
-
-    def root(k: int) -> int:
-        while label[k] != k:
-            k = label[k]
-        return k
-
-    for i, j in edges:
-        label[root(i)] = root(j)
-    roots = [root(k) for k in range(n_sensors)]
-    linked = {k for edge in edges for k in edge}
-    names = {r: n for n, r in enumerate(dict.fromkeys(roots[k] for k in sorted(linked)))}
-    return np.array([names[roots[k]] if k in linked else -1 for k in range(n_sensors)])
+    """Connected components of the sensors under the given edges, numbered in the order of
+    their lowest sensor; -1 for isolated sensors."""
+    graph = nx.Graph(list(edges))
+    components = sorted(nx.connected_components(graph), key=min)
+    groups = np.full(n_sensors, -1)
+    for number, members in enumerate(components):
+        groups[sorted(members)] = number
+    return groups
 
 
 def _pair_offset(sensor_ids: tuple[str, str], offset_s: float, overlap_s: float,
