@@ -22,8 +22,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from capture.sim.color_render import ColorCamera
 from capture.sim.model import Capsules, look_at
-from capture.sim.render import ColorCamera, DepthCamera, project_color, unproject_depth
+from capture.sim.render import DepthCamera, project_color, unproject_depth
 from capture.sim.scenario import MarkerSpec, avenue_markers, avenue_sensors
 from capture.sim.scene import build_scene, marker_corners_m
 from kviz.vocabulary import COLOR_INTRINSICS, DEPTH_RANGE_M

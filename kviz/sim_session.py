@@ -22,9 +22,10 @@ import numpy as np
 
 from capture.sim.body import walk_body
 from capture.sim.clocks import ClientClock, frame_times
+from capture.sim.color_render import ColorCamera
 from capture.sim.kinect_model import KinectModel
 from capture.sim.model import look_at
-from capture.sim.render import ColorCamera, DepthCamera
+from capture.sim.render import DepthCamera
 from capture.sim.scenario import Scenario
 from capture.sim.scene import build_scene
 from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest

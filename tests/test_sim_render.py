@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from scipy.ndimage import map_coordinates
 
+from capture.sim.color_render import ColorCamera
 from capture.sim.model import Capsules, look_at
 from capture.sim.render import (
-    ColorCamera,
     DepthCamera,
     RenderSpec,
     project_color,
