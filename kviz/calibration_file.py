@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from kviz.errors import file_error
+from kviz.files import write_text_atomically
 from kviz.store import CALIBRATION_DIR
 from kviz.toml_file import read_toml
 from kviz.vocabulary import is_sensor_id
@@ -103,9 +104,7 @@ def write_calibration(path: Path, calibration: Calibration, *, replace: bool = F
     if path.exists() and not replace:
         raise file_error(path, "exists already; nothing was overwritten")
     path.parent.mkdir(parents=True, exist_ok=True)
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(calibration_toml(calibration))
-    temporary.replace(path)
+    write_text_atomically(path, calibration_toml(calibration))
     return path
 
 

@@ -10,11 +10,11 @@ import dataclasses
 import enum
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from kviz.errors import KvizError, file_error
+from kviz.files import write_text_atomically
 from kviz.vocabulary import is_sensor_id, sorted_sensor_ids
 
 MANIFEST_NAME = "manifest.json"
@@ -108,9 +108,7 @@ def write_manifest(recording_dir: Path, manifest: Manifest, *, replace: bool = F
     path = Path(recording_dir) / MANIFEST_NAME
     if path.exists() and not replace:
         raise file_error(path, "exists already; nothing was overwritten")
-    temporary = path.with_name(f".{MANIFEST_NAME}.{os.getpid()}.tmp")
-    temporary.write_text(manifest_to_json(manifest))
-    os.replace(temporary, path)
+    write_text_atomically(path, manifest_to_json(manifest))
     return path
 
 

@@ -4,11 +4,13 @@ cells where a value is undefined."""
 from __future__ import annotations
 
 import csv
+import io
 import math
 from pathlib import Path
 
 from gait.steps import Step
 from kviz.errors import KvizError, file_error
+from kviz.files import write_text_atomically
 from kviz.vocabulary import STEP_COLUMNS, Side
 
 _FLOAT_COLUMNS = ("t_s", "step_length_m", "step_width_m", "step_time_s", "stride_length_m")
@@ -30,12 +32,11 @@ def write_steps_csv(path: Path, rows: list[dict], *, replace: bool = False) -> P
     path = Path(path)
     if path.exists() and not replace:
         raise file_error(path, "exists already; nothing was overwritten (use --force)")
-    temporary = path.with_name(f".{path.name}.tmp")
-    with open(temporary, "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=STEP_COLUMNS)
-        writer.writeheader()
-        writer.writerows(rows)
-    temporary.replace(path)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=STEP_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    write_text_atomically(path, text.getvalue())
     return path
 
 

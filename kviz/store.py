@@ -128,3 +128,4 @@ def staged_recording(recording_dir: Path) -> Iterator[Path]:
     if recording_dir.exists():
         recording_dir.rmdir()  # empty, checked above
     os.replace(staging, recording_dir)
+
