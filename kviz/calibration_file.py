@@ -91,12 +91,17 @@ def calibration_toml(calibration: Calibration) -> str:
     """The TOML text of a calibration (tomllib reads, it does not write)."""
     lines = [f"world = {toml_value(calibration.world)}", ""]
     for sensor_id, sensor in calibration.sensors.items():
-        rows = ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
-                         for row in sensor.world_from_sensor)
-        lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = [{rows}]"]
+        lines += [f"[sensors.{sensor_id}]",
+                  f"world_from_sensor = {toml_matrix(sensor.world_from_sensor)}"]
         lines += [f"{key} = {toml_value(value)}" for key, value in sensor.quality.items()]
         lines.append("")
     return "\n".join(lines)
+
+
+def toml_matrix(matrix: np.ndarray) -> str:
+    """A matrix as a TOML array of rows."""
+    return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
+                           for row in matrix) + "]"
 
 
 def write_calibration(path: Path, calibration: Calibration, *, replace: bool = False) -> Path:

@@ -67,13 +67,15 @@ def simulate(scenario: Scenario, session_dir: Path,
     step = on_step or (lambda _what: None)
     with staged_recording(session_dir) as staging:
         calibration = _write_calibration(scenario, poses, staging, step)
-        recordings = []
+        recordings, true_step_rows = [], []
         for subject in scenario.subjects:
             for trial in range(scenario.recordings.trials_per_subject):
-                recordings.append(_write_walk(scenario, poses, staging, subject,
-                                              len(recordings), trial))
-                step(f"walk {recordings[-1].name}")
-        write_session_truth(scenario, poses, staging, [r.name for r in recordings])
+                folder, rows = _write_walk(scenario, poses, staging, subject,
+                                           len(recordings), trial)
+                recordings.append(folder)
+                true_step_rows += rows
+                step(f"walk {folder.name}")
+        write_session_truth(scenario, poses, staging, true_step_rows)
     return SimResult(session_dir,
                      tuple(session_dir / r.name for r in recordings),
                      tuple(session_dir / CALIBRATION_DIR / p.name for p in calibration))
@@ -104,7 +106,8 @@ def _write_calibration(scenario, poses, staging: Path, step) -> list[Path]:
     return written
 
 
-def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int) -> Path:
+def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int
+                ) -> tuple[Path, list[dict]]:
     name = f"{subject.id}-walk{trial + 1:02d}"
     body = walk_body(subject, scenario.recordings, rng_for(scenario, name, "body"))
     t0_server_s = SIM_EPOCH_S + TRIAL_SPACING_S * (index + 1)
@@ -143,9 +146,9 @@ def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int)
         sensors=entries, created_utc=utc_now_iso(), clock=SIM_CLOCK, subject=subject.id,
         source=f"kviz sim, seed {scenario.seed}",
         notes=("Simulated: the truth of this walk is in ../truth/" + name + "/.",)))
-    write_recording_truth(staging, name, recording_id, body, t0_server_s, clocks,
-                          rng_for(scenario, name, "reference"), poses)
-    return folder
+    true_step_rows = write_recording_truth(staging, name, recording_id, body, t0_server_s,
+                                           clocks, rng_for(scenario, name, "reference"), poses)
+    return folder, true_step_rows
 
 
 def _write_depth_frames(writer, camera: DepthCamera, body, true_s, stamps_s, every_n: int,

@@ -25,10 +25,10 @@ from capture.sim.body import WalkingBody
 from capture.sim.scene import world_from_marker
 from capture.sim.truth import true_steps, write_reference_c3d
 from kviz import layout
-from kviz.calibration_file import toml_value
+from kviz.calibration_file import toml_matrix, toml_value
 from kviz.sensor_writer import skeleton_annotation_context
-from kviz.steps_csv import read_steps_csv, step_rows, write_steps_csv
-from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS, STEP_COLUMNS
+from kviz.steps_csv import step_rows, write_steps_csv
+from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS
 
 TRUTH = "truth"
 TRUTH_RATE_HZ = 30.0
@@ -36,12 +36,14 @@ TRUTH_RATE_HZ = 30.0
 
 def write_recording_truth(session: Path, name: str, recording_id: str, body: WalkingBody,
                           t0_server_s: float, clocks: dict[str, dict], rng,
-                          poses: dict[str, np.ndarray]) -> Path:
+                          poses: dict[str, np.ndarray]) -> list[dict]:
+    """Writes truth/<walk>/; returns the walk's true steps as steps.csv rows."""
     folder = session / TRUTH / name
     folder.mkdir(parents=True)
     write_reference_c3d(folder / "reference.c3d", body, rng)
     steps = [_shifted(step, t0_server_s) for step in true_steps(body)]
-    write_steps_csv(folder / "steps.csv", step_rows(steps, name, body.subject))
+    rows = step_rows(steps, name, body.subject)
+    write_steps_csv(folder / "steps.csv", rows)
     lines = [f"# the reference C3D's clock: t_server = t_c3d + {t0_server_s!r}",
              f"reference_to_server_s = {t0_server_s!r}", ""]
     for sensor_id, clock in clocks.items():
@@ -50,26 +52,22 @@ def write_recording_truth(session: Path, name: str, recording_id: str, body: Wal
         lines.append("")
     (folder / "truth.toml").write_text("\n".join(lines))
     _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s, poses)
-    return folder
+    return rows
 
 
 def write_session_truth(scenario, poses: dict[str, np.ndarray], session: Path,
-                        names: list[str]) -> None:
+                        step_rows_of_walks: list[dict]) -> None:
     folder = session / TRUTH
     folder.mkdir(exist_ok=True)
     lines = ['world = "simulated world (marker 1 is the calibration origin)"', ""]
     for sensor_id, pose in poses.items():
-        lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = {_matrix(pose)}", ""]
+        lines += [f"[sensors.{sensor_id}]", f"world_from_sensor = {toml_matrix(pose)}", ""]
     for marker in scenario.markers:
         lines += [f"[markers.{marker.id}]",
-                  f"world_from_marker = {_matrix(world_from_marker(marker))}",
+                  f"world_from_marker = {toml_matrix(world_from_marker(marker))}",
                   f"size_m = {marker.size_m!r}", ""]
     (folder / "rig.toml").write_text("\n".join(lines))
-    rows = [row for name in names for row in read_steps_csv(folder / name / "steps.csv")]
-    for row in rows:
-        row["side"] = row["side"].value
-    write_steps_csv(folder / "steps.csv", [
-        {column: _cell(row.get(column)) for column in STEP_COLUMNS} for row in rows])
+    write_steps_csv(folder / "steps.csv", step_rows_of_walks)
 
 
 def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody,
@@ -114,16 +112,3 @@ def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody
 
 def _shifted(step, offset_s: float):
     return replace(step, t_s=step.t_s + offset_s)
-
-
-def _matrix(matrix: np.ndarray) -> str:
-    return "[" + ", ".join("[" + ", ".join(repr(float(v)) for v in row) + "]"
-                           for row in matrix) + "]"
-
-
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return "" if not np.isfinite(value) else f"{value:.6f}"
-    return str(value)
