@@ -165,13 +165,21 @@ def _foot_capsule_ends(track: FootTrack, foot: FootGeometry) -> tuple[np.ndarray
 
 def _capsules(joints: np.ndarray, body: Anthropometry, feet: dict[Side, FootTrack],
               foot: FootGeometry) -> Capsules:
+    foot_ends = {side: _foot_capsule_ends(feet[side], foot) for side in Side}
+    return limb_capsules(joints, body.radii_m, foot_ends)
+
+
+def limb_capsules(joints: np.ndarray, radii_m: dict[str, float],
+                  foot_ends: dict[Side, tuple[np.ndarray, np.ndarray]]) -> Capsules:
+    """Trunk, head and each side's limbs between their joints; each foot from its heel to
+    its ball centre (foot_ends: side -> (heel, ball), each (n, 3)), radii by segment."""
     # (name, radius segment, side, start, end)
     rows = [("trunk", "trunk", "C", joints[:, Joint.SPINE_BASE], joints[:, Joint.SPINE_SHOULDER]),
             ("head", "head", "C", joints[:, Joint.NECK], joints[:, Joint.HEAD])]
     for side in Side:
         j = _side_joints(side)
         word = "left" if side is Side.LEFT else "right"
-        heel, ball = _foot_capsule_ends(feet[side], foot)
+        heel, ball = foot_ends[side]
         for segment, start, end in (
             ("thigh", joints[:, j["hip"]], joints[:, j["knee"]]),
             ("shank", joints[:, j["knee"]], joints[:, j["ankle"]]),
@@ -183,7 +191,7 @@ def _capsules(joints: np.ndarray, body: Anthropometry, feet: dict[Side, FootTrac
             rows.append((f"{segment}_{word}", segment, side.value, start, end))
     return Capsules(
         names=tuple(row[0] for row in rows), sides=tuple(row[2] for row in rows),
-        radii_m=np.array([body.radii_m[row[1]] for row in rows]),
+        radii_m=np.array([radii_m[row[1]] for row in rows]),
         start_m=np.stack([row[3] for row in rows], axis=1),
         end_m=np.stack([row[4] for row in rows], axis=1),
     )

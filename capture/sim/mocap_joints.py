@@ -19,6 +19,7 @@ from capture.sim.body import (
     _arm_joints,
     _side_joints,
     _trunk_joints,
+    limb_capsules,
 )
 from capture.sim.limbs import HAND_JOINT_ALONG_HAND, THUMB_ANGLE_DEG
 from capture.sim.model import Capsules
@@ -221,25 +222,12 @@ def _capsules(joints: np.ndarray, m: dict[str, np.ndarray], radii_m: dict[str, f
               marker_radius_m: float) -> Capsules:
     """As body.py's; the foot from the heel's centre of curvature to the ball, placed from the
     HEE and TOE markers so that the capsule touches the floor where the marker is lowest."""
-    rows = [("trunk", "trunk", "C", joints[:, Joint.SPINE_BASE], joints[:, Joint.SPINE_SHOULDER]),
-            ("head", "head", "C", joints[:, Joint.NECK], joints[:, Joint.HEAD])]
+    r_m = radii_m["foot"]
+    foot_ends = {}
     for side in Side:
-        j, word, r_m = _side_joints(side), side.name.lower(), radii_m["foot"]
         heel, toe = m[f"{side.value}HEE"], m[f"{side.value}TOE"]
         along = _unit(toe - heel)
         up = _without(np.broadcast_to([0.0, 0.0, 1.0], heel.shape), along)
-        heel_end = heel + (marker_radius_m + r_m) * along + (r_m - heel[:, 2].min()) * up
-        ball_end = toe + (r_m - toe[:, 2].min()) * up
-        for segment, start, end in (
-            ("thigh", joints[:, j["hip"]], joints[:, j["knee"]]),
-            ("shank", joints[:, j["knee"]], joints[:, j["ankle"]]),
-            ("foot", heel_end, ball_end),
-            ("upper_arm", joints[:, j["shoulder"]], joints[:, j["elbow"]]),
-            ("forearm", joints[:, j["elbow"]], joints[:, j["wrist"]]),
-            ("hand", joints[:, j["wrist"]], joints[:, j["hand_tip"]]),
-        ):
-            rows.append((f"{segment}_{word}", segment, side.value, start, end))
-    return Capsules(names=tuple(row[0] for row in rows), sides=tuple(row[2] for row in rows),
-                    radii_m=np.array([radii_m[row[1]] for row in rows]),
-                    start_m=np.stack([row[3] for row in rows], axis=1),
-                    end_m=np.stack([row[4] for row in rows], axis=1))
+        foot_ends[side] = (heel + (marker_radius_m + r_m) * along + (r_m - heel[:, 2].min()) * up,
+                           toe + (r_m - toe[:, 2].min()) * up)
+    return limb_capsules(joints, radii_m, foot_ends)
