@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from gait.pipeline import sensor_selection
 from kviz import api
 from kviz.errors import KvizError
 
@@ -23,10 +24,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sensors", default="all")
     parser.add_argument("--processes", type=int, default=2)
     args = parser.parse_args(argv)
-    sensors = args.sensors if args.sensors in ("all", "left", "right") else tuple(
-        args.sensors.split(","))
     try:
-        steps, recordings = api.analyse_study(args.study, fusion=args.fusion, sensors=sensors,
+        steps, recordings = api.analyse_study(args.study, fusion=args.fusion,
+                                              sensors=sensor_selection(args.sensors),
                                               processes=args.processes)
     except KvizError as error:
         print(f"error: {error}", file=sys.stderr)

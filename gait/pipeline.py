@@ -80,6 +80,13 @@ class GaitAnalysis:
     applied_offsets_s: dict[str, float]  # subtracted from each sensor's times
 
 
+def sensor_selection(text: str) -> str | tuple[str, ...]:
+    """ "all", "left", "right", or a comma-separated list such as "K1,K3" -> a tuple."""
+    if text in ("all", "left", "right"):
+        return text
+    return tuple(s.strip() for s in text.split(",") if s.strip())
+
+
 class AnalysisError(ValueError):
     """The recording cannot be analysed as asked (no overlap, unknown side, no sensors)."""
 

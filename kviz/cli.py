@@ -129,14 +129,12 @@ def _add_analyze(commands) -> None:
 
 
 def _run_analyze(args) -> int:
-    from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets
+    from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, sensor_selection
     from kviz.analysis import analyse_recording, write_outputs
     from kviz.recording import Recording
 
-    sensors = args.sensors if args.sensors in ("all", "left", "right") else tuple(
-        s.strip() for s in args.sensors.split(",") if s.strip())
     options = AnalysisOptions(
-        fusion=FusionMethod(args.fusion), sensors=sensors,
+        fusion=FusionMethod(args.fusion), sensors=sensor_selection(args.sensors),
         residual_offsets=ResidualOffsets(args.offsets),
         exclude_first_left_step=not args.keep_first_steps,
         exclude_first_right_stride=not args.keep_first_steps,
