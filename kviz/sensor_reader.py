@@ -15,13 +15,16 @@ import cv2
 import numpy as np
 import pyarrow as pa
 
+from calib.corners3d import SensorCameras
 from kviz import layout
 from kviz.errors import file_error
 from kviz.rrd_files import OpenedRrd, list_lengths, open_rrd, timestamps_s
 from kviz.vocabulary import (
     COLOR_INTRINSICS,
+    COLOR_OFFSET_FROM_DEPTH_M,
     DEPTH_INTRINSICS,
     N_JOINTS,
+    CameraIntrinsics,
     is_sensor_id,
     sorted_sensor_ids,
 )
@@ -138,6 +141,41 @@ class SensorRrd:
         empty_shape = (0, DEPTH_INTRINSICS.height_px, DEPTH_INTRINSICS.width_px)
         return ImageStream(self.sensor_id, timestamps_s(table, layout.CAPTURE_TIME),
                            _stack(frames, dtype, empty_shape))
+
+    def cameras(self) -> SensorCameras:
+        """The depth and colour cameras as the capture logged them (Pinholes and the colour
+        camera's Transform3D); vocabulary defaults for what the file does not hold."""
+        depth = self._static_intrinsics(layout.sensor_depth(self.sensor_id), DEPTH_INTRINSICS)
+        color_entity = layout.sensor_color(self.sensor_id)
+        color = self._static_intrinsics(color_entity, COLOR_INTRINSICS)
+        offset = self._static_value(color_entity, "Transform3D:translation")
+        sensor_from_color = np.eye(4)
+        sensor_from_color[:3, 3] = (COLOR_OFFSET_FROM_DEPTH_M if offset is None
+                                    else np.asarray(offset, dtype=np.float64))
+        return SensorCameras(depth=depth, color=color, sensor_from_color=sensor_from_color)
+
+    def _static_intrinsics(self, entity: str, default: CameraIntrinsics) -> CameraIntrinsics:
+        matrix = self._static_value(entity, "Pinhole:image_from_camera")
+        resolution = self._static_value(entity, "Pinhole:resolution")
+        if matrix is None or resolution is None:
+            return default
+        k = np.asarray(matrix, dtype=np.float64).reshape(3, 3).T  # stored column-major
+        return CameraIntrinsics(width_px=int(resolution[0]), height_px=int(resolution[1]),
+                                fx_px=float(k[0, 0]), fy_px=float(k[1, 1]),
+                                cx_px=float(k[0, 2]), cy_px=float(k[1, 2]))
+
+    def _static_value(self, entity: str, component: str):
+        """The first value of a (static) component, or None."""
+        if not self.has(entity):
+            return None
+        table = self._rrd.table(layout.CAPTURE_TIME, entity)
+        name = layout.column(entity, component)
+        if name not in table.column_names:
+            return None
+        for value in table.column(name).to_pylist():
+            if value:
+                return value[0]
+        return None
 
     def image_counts(self) -> dict[str, int]:
         """Frames per image stream, without decoding any."""

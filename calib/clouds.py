@@ -1,0 +1,32 @@
+"""Point clouds of a static calibration capture, one per sensor, in its own frame.
+
+The per-pixel median over the capture's depth frames (where at least half of them have depth)
+removes most of the depth noise and the flying pixels at edges, which would otherwise pull ICP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calib.depth_geometry import depth_points_m
+from kviz.vocabulary import CameraIntrinsics
+
+
+def static_depth_mm(depth_frames_mm: np.ndarray) -> np.ndarray:
+    """(n, H, W) uint16 -> (H, W) uint16: the median of each pixel's valid depths, 0 where
+    fewer than half the frames have one."""
+    frames = np.asarray(depth_frames_mm)
+    if frames.ndim != 3 or len(frames) == 0:
+        raise ValueError(f"depth frames must have shape (n, H, W) with n >= 1, got {frames.shape}")
+    valid = frames > 0
+    with np.errstate(all="ignore"):
+        median = np.nanmedian(np.where(valid, frames.astype(np.float32), np.nan), axis=0)
+    enough = valid.sum(axis=0) * 2 >= len(frames)
+    return np.where(enough & np.isfinite(median), np.round(median), 0).astype(np.uint16)
+
+
+def sensor_cloud_m(depth_frames_mm: np.ndarray, intrinsics: CameraIntrinsics,
+                   stride: int = 1) -> np.ndarray:
+    """(n, 3) points in the sensor frame from the capture's median depth."""
+    points, _ = depth_points_m(static_depth_mm(depth_frames_mm), intrinsics, stride)
+    return points

@@ -1,0 +1,167 @@
+"""Marker corners in 3D, from colour-image corners and the depth frames of one sensor.
+
+Colour corners are sub-pixel accurate, depth is noisy (Corti et al. 2016: millimetres near to
+tens of millimetres far), and a corner sits on the print's edge where depth pixels fly or drop
+out. So no corner is read from depth directly. Instead (kviz's method):
+
+1. the depth points of all frames are taken into the colour camera's frame and those that
+   project inside the marker's outline, shrunk toward its centre away from the edges, are kept;
+2. a plane n . p = d is fitted to them by least squares with iterative rejection of outliers
+   (beyond 3 robust SDs); pooling every frame's points averages the depth noise;
+3. each corner's colour ray (the corner averaged over the frames) is intersected with the plane.
+
+A depth hole under a corner therefore does not matter; too few depth points on the print
+(out of range, or holes over the whole marker) is an error naming the sensor and marker.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from calib import rigid
+from calib.depth_geometry import depth_points_m, pixel_rays, project
+from kviz.vocabulary import CameraIntrinsics
+
+INSIDE_SHRINK = 0.8  # keep depth points inside the outline scaled by this about its centroid
+MIN_PLANE_POINTS = 30
+# A print whose depth covers less of it than this is beyond the depth range in part (the
+# Kinect reports no depth past 4.5 m) or under holes: its plane would be a guess.
+MIN_DEPTH_COVERAGE = 0.6
+OUTLIER_ROBUST_SDS = 3.0
+
+
+@dataclass(frozen=True)
+class SensorCameras:
+    """One Kinect's two cameras: intrinsics and the colour camera's pose in the sensor (depth
+    camera) frame, both LUF."""
+    depth: CameraIntrinsics
+    color: CameraIntrinsics
+    sensor_from_color: np.ndarray  # 4x4
+
+
+@dataclass(frozen=True)
+class MarkerPlane:
+    normal: np.ndarray  # (3,) unit, pointing at the camera: n . p = offset_m < 0 for the plane
+    offset_m: float  # n . p = offset_m
+    n_points: int
+    rmse_m: float  # RMS distance of the inlier depth points from the plane
+
+
+@dataclass(frozen=True)
+class LiftedCorners:
+    corners_sensor_m: np.ndarray  # (n_corners, 3) in the sensor (depth camera) frame
+    corners_px: np.ndarray  # (n_corners, 2) the colour corners averaged over frames
+    corner_spread_px: float  # largest SD of a corner over the frames
+    plane: MarkerPlane
+    n_frames: int
+
+
+class CornerLiftError(ValueError):
+    """The corners of one marker cannot be lifted to 3D; the message says why."""
+
+
+def lift_corners(corners_px_per_frame: np.ndarray, depth_frames_mm: np.ndarray,
+                 cameras: SensorCameras) -> LiftedCorners:
+    """corners_px_per_frame: (n_frames, n_corners, 2) one marker's colour corners (NaN rows for
+    frames where it was not detected); depth_frames_mm: (n_depth, 424, 512) uint16."""
+    corners = np.asarray(corners_px_per_frame, dtype=np.float64)
+    seen = np.isfinite(corners).all(axis=(1, 2))
+    if not seen.any():
+        raise CornerLiftError("not detected in any frame")
+    mean_corners_px = corners[seen].mean(axis=0)
+    spread_px = float(corners[seen].std(axis=0).max()) if seen.sum() > 1 else 0.0
+    points_sensor = _points_on_print(mean_corners_px, depth_frames_mm, cameras)
+    plane = plane_in_frame(rigid.invert(cameras.sensor_from_color), fit_plane(points_sensor))
+    rays = pixel_rays(mean_corners_px, cameras.color)
+    along = rays @ plane.normal
+    if np.any(np.abs(along) < 1e-6):
+        raise CornerLiftError("the print is seen edge-on")
+    corners_color = rays * (plane.offset_m / along)[:, None]
+    return LiftedCorners(
+        corners_sensor_m=rigid.apply(cameras.sensor_from_color, corners_color),
+        corners_px=mean_corners_px, corner_spread_px=spread_px, plane=plane,
+        n_frames=int(seen.sum()),
+    )
+
+
+def _points_on_print(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
+                     cameras: SensorCameras) -> np.ndarray:
+    """Depth points of every frame, in the sensor frame, that project inside the shrunk
+    outline in the colour image."""
+    centroid = corners_px.mean(axis=0)
+    outline = centroid + INSIDE_SHRINK * (corners_px - centroid)
+    lo, hi = np.floor(outline.min(axis=0)).astype(int), np.ceil(outline.max(axis=0)).astype(int)
+    mask = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), np.uint8)
+    cv2.fillPoly(mask, [np.round(outline - lo).astype(np.int32)], 1)
+    color_from_sensor = rigid.invert(cameras.sensor_from_color)
+    kept = []
+    for depth_mm in depth_frames_mm:
+        points, _ = depth_points_m(depth_mm, cameras.depth)
+        in_color = rigid.apply(color_from_sensor, points)
+        pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo \
+            if len(points) else np.zeros((0, 2), np.int64)
+        inside = ((pixels >= 0) & (pixels < [mask.shape[1], mask.shape[0]])).all(axis=1)
+        inside[inside] = mask[pixels[inside, 1], pixels[inside, 0]] > 0
+        kept.append(points[inside])
+    points = np.concatenate(kept) if kept else np.zeros((0, 3))
+    if len(points) < MIN_PLANE_POINTS:
+        raise CornerLiftError(
+            f"only {len(points)} depth points on the print (need {MIN_PLANE_POINTS}): "
+            "beyond the depth range or under depth holes")
+    # The outline's area in depth pixels: the cameras stand 5 cm apart and look the same way.
+    expected = mask.sum() * (cameras.depth.fx_px / cameras.color.fx_px) ** 2 * len(kept)
+    coverage = len(points) / expected
+    if coverage < MIN_DEPTH_COVERAGE:
+        raise CornerLiftError(
+            f"depth covers only {coverage:.0%} of the print (need {MIN_DEPTH_COVERAGE:.0%}): "
+            "partly beyond the depth range or under depth holes")
+    return points
+
+
+def plane_in_frame(target_from_source: np.ndarray, plane: MarkerPlane) -> MarkerPlane:
+    """n . p = d given in the source frame, in the target frame."""
+    normal = target_from_source[:3, :3] @ plane.normal
+    offset = plane.offset_m + float(normal @ target_from_source[:3, 3])
+    return MarkerPlane(normal, offset, plane.n_points, plane.rmse_m)
+
+
+def fit_plane(points_m: np.ndarray) -> MarkerPlane:
+    """The plane n . p = d through depth points given in their own camera's frame.
+
+    Depth noise lies along the camera's rays, not along the plane's normal, so a total
+    least-squares fit tilts a plane seen obliquely (by about 0.5 degrees for a 30-cm print
+    at 4 m). The ray coordinates x = X/Z, y = Y/Z are exact (pixel centres) and only Z is
+    noisy, so fit instead the linear model
+
+        1/Z = a x + b y + c,  i.e.  n = (a, b, c) / |(a, b, c)|,  d = 1 / |(a, b, c)|,
+
+    by least squares weighted by Z^4 (the variance of 1/Z is sigma_Z^2 / Z^4), refitted
+    without points farther than 3 robust SDs (1.4826 MAD) along the ray."""
+    points_m = np.asarray(points_m, dtype=np.float64)
+    z = points_m[:, 2]
+    design = np.stack([points_m[:, 0] / z, points_m[:, 1] / z, np.ones(len(z))], axis=1)
+    use = np.ones(len(z), bool)
+    for _ in range(5):
+        coefficients = _weighted_lstsq(design[use], 1.0 / z[use], z[use] ** 4)
+        depth_residual = z - 1.0 / (design @ coefficients)
+        robust_sd = 1.4826 * np.median(np.abs(depth_residual[use])) + 1e-9
+        keep = np.abs(depth_residual) <= OUTLIER_ROBUST_SDS * robust_sd
+        if keep.sum() < MIN_PLANE_POINTS or np.array_equal(keep, use):
+            break
+        use = keep
+    coefficients = _weighted_lstsq(design[use], 1.0 / z[use], z[use] ** 4)
+    scale = np.linalg.norm(coefficients)
+    normal, offset = coefficients / scale, 1.0 / scale
+    if offset > 0:  # face the camera at the origin: n . 0 - d > 0
+        normal, offset = -normal, -offset
+    distance = points_m[use] @ normal - offset
+    return MarkerPlane(normal=normal, offset_m=float(offset), n_points=int(use.sum()),
+                       rmse_m=float(np.sqrt(np.mean(distance**2))))
+
+
+def _weighted_lstsq(design: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    root = np.sqrt(weights / weights.max())
+    return np.linalg.lstsq(design * root[:, None], target * root, rcond=None)[0]

@@ -1,0 +1,41 @@
+"""Pixels, rays and points of a Kinect camera in kviz's conventions (kviz.vocabulary): the
+camera frame is LUF (+X left, +Y up, +Z out of the lens) and images are unmirrored, so a point
+(X, Y, Z) lands at u = cx - fx X / Z, v = cy - fy Y / Z. Depth is the camera-space Z in mm
+(SDK 2.0), 0 where there is none. Images are stored undistorted (pinhole)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kviz.vocabulary import CameraIntrinsics
+
+
+def project(points_camera_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(n, 3) camera-frame points -> (n, 2) pixels; NaN for points not in front."""
+    points = np.asarray(points_camera_m, dtype=np.float64).reshape(-1, 3)
+    z = np.where(points[:, 2] > 0, points[:, 2], np.nan)
+    return np.stack([intrinsics.cx_px - intrinsics.fx_px * points[:, 0] / z,
+                     intrinsics.cy_px - intrinsics.fy_px * points[:, 1] / z], axis=1)
+
+
+def pixel_rays(pixels: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
+    """(n, 2) pixels -> (n, 3) camera-frame ray directions with Z = 1."""
+    pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
+    return np.stack([(intrinsics.cx_px - pixels[:, 0]) / intrinsics.fx_px,
+                     (intrinsics.cy_px - pixels[:, 1]) / intrinsics.fy_px,
+                     np.ones(len(pixels))], axis=1)
+
+
+def depth_points_m(depth_mm: np.ndarray, intrinsics: CameraIntrinsics,
+                   stride: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """The camera-frame points of every valid depth pixel (every `stride`-th row and column):
+    ((n, 3) points in metres, (n, 2) their pixels (u, v))."""
+    depth_mm = np.asarray(depth_mm)
+    if depth_mm.shape != (intrinsics.height_px, intrinsics.width_px):
+        raise ValueError(f"depth image must be {intrinsics.height_px}x{intrinsics.width_px}, "
+                         f"got {depth_mm.shape}")
+    v, u = np.mgrid[0:depth_mm.shape[0]:stride, 0:depth_mm.shape[1]:stride]
+    z_m = depth_mm[v, u].astype(np.float64) / 1000.0
+    valid = z_m > 0
+    pixels = np.stack([u[valid], v[valid]], axis=1).astype(np.float64)
+    return pixel_rays(pixels, intrinsics) * z_m[valid][:, None], pixels
