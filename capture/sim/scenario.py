@@ -32,10 +32,12 @@ AVENUE_ROW_X_M = (0.0, 2.5, 5.0)
 AVENUE_HALF_WIDTH_M = 1.0
 AVENUE_INWARD_DEG = 35.0
 SENSOR_HEIGHT_M = 1.0  # (assumed) tripod height; the paper does not give it
-# Markers on the walkway's centre line, facing back up it towards the rows, so that each is
-# seen by two rows in depth range (0.5-4.5 m) and inside the colour camera's view: rows 1 see
-# markers 1 and 2, row 2 markers 2 and 3, row 3 only marker 3, so the last row reaches marker 1
-# only through markers 3 and 2 (checked on rendered captures: bench/sim_render.py).
+# Markers on the walkway's centre line, facing back up it towards the rows. Inside the colour
+# camera's view and the depth range (0.5-4.5 m), row 1 sees markers 1 and 2, row 2 markers 2
+# and 3, row 3 marker 3 only: K5 and K6 also detect marker 2 in colour (about 64 px wide), but
+# 6.3 m away, beyond the depth range, so its corners cannot be lifted to 3D. The last row thus
+# reaches marker 1 only through markers 3 and 2 (checked on rendered captures:
+# bench/sim_render.py).
 AVENUE_MARKERS = (
     # id, centre, a point the front faces
     (1, (-2.2, 0.0, 1.0), (0.0, 0.0, 1.0)),
@@ -224,6 +226,11 @@ def _check_rig(sensors, markers, where) -> None:
         raise file_error(where, "rig: no marker with id 1, which fixes the world frame")
     if any(not 0 <= m.id <= 5 for m in markers):
         raise file_error(where, "rig: LiveScan3D markers have ids 0 to 5")
+    if len({m.id for m in markers}) != len(markers):
+        raise file_error(where, "rig: marker ids must be unique")
+    if len({m.size_m for m in markers}) > 1:
+        raise file_error(where, "rig: all markers must share one print size (calibration "
+                         "takes one size_m)")
     for sensor in sensors:
         try:
             look_at(sensor.position_m, sensor.look_at_m)

@@ -36,6 +36,7 @@ BANNER_CENTRE_UNITS = np.array([0.0, -1 / 3])  # centre of the banner's bounding
 BANNER_HALF_HEIGHT_UNITS = 4 / 3
 GIF_PX_PER_UNIT = 114  # 0b.gif ... 5b.gif: 228 x 304 px, no margin
 TEXTURE_UPSCALE = 4  # nearest-neighbour upscale of the GIF before perspective warping
+OUTLINE_SUPERSAMPLE = 16  # the banner's outline is filled at this x the texture's scale
 
 # (assumed) The lab: a room of 14 x 6 x 3 m around the walkway, ceiling lights above it.
 ROOM_MIN_M = (-7.0, -3.0, 0.0)
@@ -207,12 +208,33 @@ def marker_image_dir() -> Path:
     return shared / "livescan3d-markers"
 
 
+@lru_cache(maxsize=1)
+def _banner_outline() -> np.ndarray:
+    """(h, w) float32 coverage of the banner polygon (1 inside) at TEXTURE_UPSCALE x the GIF's
+    resolution, from its exact vertices: filled without anti-aliasing at OUTLINE_SUPERSAMPLE x
+    that scale (integer vertices there) and area-averaged down. Only the rows the notch spans
+    are supersampled; above the apex the banner fills the whole width. The same for every id."""
+    scale = GIF_PX_PER_UNIT * TEXTURE_UPSCALE
+    height = round(2 * BANNER_HALF_HEIGHT_UNITS * scale)
+    width = round(BANNER_WIDTH_UNITS * scale)
+    vertices = np.stack([BANNER_UNITS[:, 0] + 1, 1 - BANNER_UNITS[:, 1]], axis=1) * scale
+    top = int(np.floor(vertices[0, 1]))  # the apex's texel row
+    fine = np.zeros(((height - top) * OUTLINE_SUPERSAMPLE, width * OUTLINE_SUPERSAMPLE),
+                    dtype=np.uint8)
+    corners = np.rint((vertices - [0, top]) * OUTLINE_SUPERSAMPLE).astype(np.int32)
+    cv2.fillPoly(fine, [corners], 255)
+    outline = np.ones((height, width), dtype=np.float32)
+    outline[top:] = cv2.resize(fine, (width, height - top), interpolation=cv2.INTER_AREA) / 255.0
+    outline.flags.writeable = False  # cached, shared by every id
+    return outline
+
+
 @lru_cache(maxsize=64)
 def _texture_levels(marker_id: int, margin_px: int) -> tuple[np.ndarray, ...]:
     """The print (white = 1) at TEXTURE_UPSCALE x the GIF's resolution with its white margin,
     then halved repeatedly (area averaging) for distant boards. The code cells are the GIF's
-    (nearest-neighbour upscaled); the banner's outline is drawn anti-aliased from its exact
-    vertices, because the GIF's notch is rasterised up to 2 px off them."""
+    (nearest-neighbour upscaled); the banner's outline is `_banner_outline`, drawn from the
+    exact vertices, because the GIF's notch is rasterised up to 2 px off them."""
     with Image.open(marker_image_dir() / f"{marker_id}b.gif") as image:
         gif = np.asarray(image.convert("L"), dtype=np.float32) / 255.0
     if gif.shape != (304, 2 * GIF_PX_PER_UNIT):
@@ -222,11 +244,7 @@ def _texture_levels(marker_id: int, margin_px: int) -> tuple[np.ndarray, ...]:
     code = slice(round(0.4 * scale), round(1.6 * scale))  # the code square [-0.6, 0.6]^2
     inside = np.zeros_like(cells)
     inside[code, code] = cells[code, code]
-    outline = np.zeros(cells.shape, dtype=np.uint8)
-    vertices = np.stack([(BANNER_UNITS[:, 0] + 1), (1 - BANNER_UNITS[:, 1])], axis=1) * scale
-    cv2.fillPoly(outline, [np.rint((vertices - 0.5) * 16).astype(np.int32)], 255,
-                 cv2.LINE_AA, shift=4)
-    banner = outline.astype(np.float32) / 255.0
+    banner = _banner_outline()
     levels = [np.pad(1 - banner * (1 - inside), margin_px, constant_values=1.0)]
     while levels[-1].shape[1] > 64:
         h, w = levels[-1].shape
