@@ -6,6 +6,8 @@ removes most of the depth noise and the flying pixels at edges, which would othe
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from calib.depth_geometry import depth_points_m
@@ -19,7 +21,8 @@ def static_depth_mm(depth_frames_mm: np.ndarray) -> np.ndarray:
     if frames.ndim != 3 or len(frames) == 0:
         raise ValueError(f"depth frames must have shape (n, H, W) with n >= 1, got {frames.shape}")
     valid = frames > 0
-    with np.errstate(all="ignore"):
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # pixels without any depth
         median = np.nanmedian(np.where(valid, frames.astype(np.float32), np.nan), axis=0)
     enough = valid.sum(axis=0) * 2 >= len(frames)
     return np.where(enough & np.isfinite(median), np.round(median), 0).astype(np.uint16)

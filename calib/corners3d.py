@@ -22,8 +22,8 @@ import cv2
 import numpy as np
 
 from calib import rigid
-from calib.depth_geometry import depth_points_m, pixel_rays, project
-from kviz.vocabulary import CameraIntrinsics
+from calib.depth_geometry import pixel_rays, project, window_points_m
+from kviz.vocabulary import DEPTH_RANGE_M, CameraIntrinsics
 
 INSIDE_SHRINK = 0.8  # keep depth points inside the outline scaled by this about its centroid
 MIN_PLANE_POINTS = 30
@@ -97,9 +97,10 @@ def _points_on_print(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
     mask = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), np.uint8)
     cv2.fillPoly(mask, [np.round(outline - lo).astype(np.int32)], 1)
     color_from_sensor = rigid.invert(cameras.sensor_from_color)
+    window = _depth_window(outline, cameras)
     kept = []
     for depth_mm in depth_frames_mm:
-        points, _ = depth_points_m(depth_mm, cameras.depth)
+        points = window_points_m(depth_mm, cameras.depth, window)
         in_color = rigid.apply(color_from_sensor, points)
         pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo \
             if len(points) else np.zeros((0, 2), np.int64)
@@ -126,6 +127,20 @@ def plane_in_frame(target_from_source: np.ndarray, plane: MarkerPlane) -> Marker
     normal = target_from_source[:3, :3] @ plane.normal
     offset = plane.offset_m + float(normal @ target_from_source[:3, 3])
     return MarkerPlane(normal, offset, plane.n_points, plane.rmse_m)
+
+
+def _depth_window(outline_px: np.ndarray, cameras: SensorCameras) -> tuple[int, int, int, int]:
+    """The depth pixels that can see what lies inside a colour outline: the outline's rays
+    through the depth camera (the cameras look the same way), widened by the parallax of their
+    baseline at the nearest depth (0.5 m)."""
+    rays = pixel_rays(outline_px, cameras.color)
+    pixels = project(rays, cameras.depth)
+    baseline_m = float(np.linalg.norm(cameras.sensor_from_color[:3, 3]))
+    margin = cameras.depth.fx_px * baseline_m / DEPTH_RANGE_M[0] + 2.0
+    lo = np.floor(pixels.min(axis=0) - margin).astype(int)
+    hi = np.ceil(pixels.max(axis=0) + margin).astype(int) + 1
+    return (max(lo[0], 0), max(lo[1], 0), min(hi[0], cameras.depth.width_px),
+            min(hi[1], cameras.depth.height_px))
 
 
 def fit_plane(points_m: np.ndarray) -> MarkerPlane:

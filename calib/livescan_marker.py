@@ -285,28 +285,29 @@ def side_line(grey: np.ndarray, start: np.ndarray, end: np.ndarray, half_width_p
     offsets = np.arange(-half_width_px, half_width_px + 1e-9, PROFILE_STEP_PX)
     points = bases[:, None, :] + offsets[None, :, None] * outward
     profiles = map_coordinates(grey, [points[..., 1], points[..., 0]], order=1, mode="nearest")
-    edge_offsets = np.array([edge_crossing(p, offsets) for p in profiles])
+    edge_offsets = edge_crossings(profiles, offsets)
     found = np.isfinite(edge_offsets)
     if found.sum() < 6:
         return None
     return fit_line(bases[found] + edge_offsets[found, None] * outward)
 
 
-def edge_crossing(profile: np.ndarray, offsets: np.ndarray) -> float:
-    """Sub-pixel offset where a dark-to-bright profile crosses the level halfway between its
-    ends (the edge of a symmetric blur); the crossing nearest 0; NaN if there is no edge."""
+def edge_crossings(profiles: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(n,) sub-pixel offsets where dark-to-bright profiles (n, m) cross the level halfway
+    between their ends (the edge of a symmetric blur): per profile the crossing nearest 0;
+    NaN where there is no edge."""
     n_end = max(1, round(END_WINDOW_PX / PROFILE_STEP_PX))
-    dark, bright = profile[:n_end].mean(), profile[-n_end:].mean()
-    if bright - dark < 10.0:  # no dark-to-bright step here (occluded, or glare)
-        return np.nan
-    above = profile > (dark + bright) / 2
-    crossings = np.flatnonzero(~above[:-1] & above[1:])
-    if len(crossings) == 0:
-        return np.nan
-    k = crossings[np.argmin(np.abs(offsets[crossings]))]
+    dark, bright = profiles[:, :n_end].mean(axis=1), profiles[:, -n_end:].mean(axis=1)
     level = (dark + bright) / 2
-    fraction = (level - profile[k]) / (profile[k + 1] - profile[k])
-    return float(offsets[k] + fraction * (offsets[k + 1] - offsets[k]))
+    above = profiles > level[:, None]
+    crossing = ~above[:, :-1] & above[:, 1:]
+    k = np.argmin(np.where(crossing, np.abs(offsets[:-1]), np.inf), axis=1)
+    rows = np.arange(len(profiles))
+    before, after = profiles[rows, k], profiles[rows, k + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        fraction = (level - before) / (after - before)
+    found = crossing.any(axis=1) & (bright - dark >= 10.0)  # else occluded, or glare
+    return np.where(found, offsets[k] + fraction * (offsets[k + 1] - offsets[k]), np.nan)
 
 
 def fit_line(points: np.ndarray, max_residual_px: float = 0.5

@@ -32,10 +32,18 @@ class SensorCalibration:
 
 
 @dataclass(frozen=True)
+class MarkerCalibration:
+    world_from_marker: np.ndarray  # (4, 4)
+    quality: dict = field(default_factory=dict)  # size_m, ...
+
+
+@dataclass(frozen=True)
 class Calibration:
     world: str
     sensors: dict[str, SensorCalibration]
     source: Path | None = None
+    markers: dict[int, MarkerCalibration] = field(default_factory=dict)
+    header: dict = field(default_factory=dict)  # further top-level keys: figures and notes
 
     def world_from_sensor(self, sensor_id: str) -> np.ndarray:
         if sensor_id not in self.sensors:
@@ -65,35 +73,56 @@ def read_calibration(path: Path) -> Calibration:
             raise file_error(path, f"bad sensor id {sensor_id!r}")
         if not isinstance(table, dict):
             raise file_error(path, f"sensor {sensor_id}: expected a table")
-        matrix = _rigid_matrix(table.get("world_from_sensor"), path, sensor_id)
+        matrix = _rigid_matrix(table.get("world_from_sensor"), path, f"sensor {sensor_id}")
         quality = {k: v for k, v in table.items() if k != "world_from_sensor"}
         sensors[sensor_id] = SensorCalibration(matrix, quality)
     if not sensors:
         raise file_error(path, "no [sensors.<id>] tables")
-    return Calibration(world=str(data.get("world", "")), sensors=sensors, source=path)
+    markers = {}
+    marker_tables = data.get("markers", {})
+    if not isinstance(marker_tables, dict):
+        raise file_error(path, "markers: expected [markers.<id>] tables")
+    for marker_id, table in marker_tables.items():
+        if not marker_id.isdigit() or not isinstance(table, dict):
+            raise file_error(path, f"bad marker table [markers.{marker_id}]")
+        matrix = _rigid_matrix(table.get("world_from_marker"), path, f"marker {marker_id}",
+                               "world_from_marker")
+        markers[int(marker_id)] = MarkerCalibration(
+            matrix, {k: v for k, v in table.items() if k != "world_from_marker"})
+    header = {k: v for k, v in data.items() if k not in ("world", "sensors", "markers")}
+    return Calibration(world=str(data.get("world", "")), sensors=sensors, source=path,
+                       markers=markers, header=header)
 
 
-def _rigid_matrix(value, path: Path, sensor_id: str) -> np.ndarray:
+def _rigid_matrix(value, path: Path, owner: str, name: str = "world_from_sensor"
+                  ) -> np.ndarray:
     try:
         matrix = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         matrix = np.zeros(0)
     if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
-        raise file_error(path, f"sensor {sensor_id}: world_from_sensor is not a 4x4 matrix")
+        raise file_error(path, f"{owner}: {name} is not a 4x4 matrix")
     rotation = matrix[:3, :3]
     if (not np.allclose(rotation @ rotation.T, np.eye(3), atol=_ROTATION_TOLERANCE)
             or np.linalg.det(rotation) < 0 or not np.allclose(matrix[3], [0, 0, 0, 1])):
-        raise file_error(path, f"sensor {sensor_id}: world_from_sensor is not a rigid transform")
+        raise file_error(path, f"{owner}: {name} is not a rigid transform")
     return matrix
 
 
 def calibration_toml(calibration: Calibration) -> str:
     """The TOML text of a calibration (tomllib reads, it does not write)."""
-    lines = [f"world = {toml_value(calibration.world)}", ""]
+    lines = [f"world = {toml_value(calibration.world)}"]
+    lines += [f"{key} = {toml_value(value)}" for key, value in calibration.header.items()]
+    lines.append("")
     for sensor_id, sensor in calibration.sensors.items():
         lines += [f"[sensors.{sensor_id}]",
                   f"world_from_sensor = {toml_matrix(sensor.world_from_sensor)}"]
         lines += [f"{key} = {toml_value(value)}" for key, value in sensor.quality.items()]
+        lines.append("")
+    for marker_id, marker in sorted(calibration.markers.items()):
+        lines += [f"[markers.{marker_id}]",
+                  f"world_from_marker = {toml_matrix(marker.world_from_marker)}"]
+        lines += [f"{key} = {toml_value(value)}" for key, value in marker.quality.items()]
         lines.append("")
     return "\n".join(lines)
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from kviz import __version__
+from kviz.calibrate_command import add_calibrate_parser
 from kviz.errors import KvizError
 from kviz.reference_command import add_reference_parser
 
@@ -40,6 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_demo(commands)
     _add_import(commands)
     _add_inspect(commands)
+    add_calibrate_parser(commands)
     _add_analyze(commands)
     add_reference_parser(commands)
     _add_sim(commands)

@@ -21,6 +21,8 @@ CAPTURE_TIME = "capture_time"
 FRAME = "frame"
 # Calibration stages in order (detection, corners, Procrustes, graph, ICP iterations, ...).
 CALIB_STEP = "calib_step"
+# Iterations of the pairwise ICP registrations (each pair restarts at 0).
+ICP_ITERATION = "icp_iteration"
 
 # --- World -----------------------------------------------------------------------------------
 
@@ -84,16 +86,68 @@ def marker(marker_id: int) -> str:
 
 # --- Calibration, gait, synchronization ------------------------------------------------------
 
+# The sensor/marker graph: every observation (an edge through a small node labelled with its
+# residual), and beneath it the chosen paths to the origin marker as directed edges.
 CALIB_GRAPH = "calib/graph"
+CALIB_GRAPH_PATHS = "calib/graph/paths"
+CALIB_SUMMARY = "calib/summary"
+CALIB_NOTES = "calib/notes"
+
+
+CALIB_RESIDUALS = "calib/residuals"
+CALIB_CHANGES = "calib/changes"
+CALIB_ICP = "calib/icp"
 
 
 def calib_residual(name: str) -> str:
-    return f"calib/residuals/{name}"
+    return f"{CALIB_RESIDUALS}/{name}"
+
+
+def calib_edge_residual(sensor_id: str, marker_id: int) -> str:
+    """Scalars: the corner RMS of one observation at each calibration stage."""
+    sensor_number(sensor_id)
+    return calib_residual(f"{sensor_id}-M{int(marker_id)}")
+
+
+def calib_sensor_change(sensor_id: str) -> str:
+    """Scalars: how far each stage moved the sensor from the one before (mm, degrees)."""
+    sensor_number(sensor_id)
+    return f"{CALIB_CHANGES}/{sensor_id}"
 
 
 def calib_icp(sensor_id: str) -> str:
     sensor_number(sensor_id)
-    return f"calib/icp/{sensor_id}"
+    return f"{CALIB_ICP}/{sensor_id}"
+
+
+def calib_icp_pair(source_id: str, target_id: str) -> str:
+    """Scalars on the ICP_ITERATION timeline: rmse_m and fitness of one pair's registration."""
+    sensor_number(target_id)
+    return f"{calib_icp(source_id)}/{target_id}"
+
+
+def sensor_marker_corners(sensor_id: str, marker_id: int) -> str:
+    """Points3D: a marker's lifted 3D corners in the sensor frame."""
+    return f"{sensor(sensor_id)}/marker_corners/{int(marker_id)}"
+
+
+def sensor_marker_detection_corners(sensor_id: str) -> str:
+    """Points2D: detected corners labelled with their order (0 = the notch apex)."""
+    return f"{sensor_marker_detections(sensor_id)}/corners"
+
+
+def calib_icp_series(pair_entity: str, name: str) -> str:
+    return f"{pair_entity}/{name}"
+
+
+def sensor_rejected_candidates(sensor_id: str) -> str:
+    """LineStrips2D: marker-like outlines that did not decode, with the reason."""
+    return f"{sensor_marker_detections(sensor_id)}/rejected"
+
+
+def marker_outline(marker_id: int) -> str:
+    """LineStrips3D + Points3D: the print's model outline and corners in the marker frame."""
+    return f"{marker(marker_id)}/outline"
 
 
 # Ankle positions along the walking direction (time series), the crossings drawn on the same

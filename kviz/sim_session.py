@@ -28,10 +28,11 @@ from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
 from capture.sim.scenario import Scenario
 from capture.sim.scene import build_scene
+from kviz.files import write_text_atomically
 from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest
 from kviz.sensor_writer import SensorRrdWriter
 from kviz.sim_truth import write_recording_truth, write_session_truth
-from kviz.store import CALIBRATION_DIR, staged_recording, utc_now_iso
+from kviz.store import CALIBRATION_DIR, TARGET_NAME, staged_recording, utc_now_iso
 
 # Simulated captures happen on 2026-01-01 (UTC): the viewer shows real dates, and trials are
 # 60 s apart on the server clock.
@@ -103,7 +104,20 @@ def _write_calibration(scenario, poses, staging: Path, step) -> list[Path]:
                 writer.log_depth(t, frame.depth_mm)
         written.append(path)
         step(f"calibration capture {sensor_id}")
+    _write_target(scenario, folder)
     return written
+
+
+def _write_target(scenario, folder: Path) -> None:
+    """What the rig's user writes down when hanging the prints: calibration/target.toml."""
+    if not scenario.markers:
+        return
+    write_text_atomically(folder / TARGET_NAME, "\n".join([
+        'kind = "livescan3d"',
+        f"size_m = {scenario.markers[0].size_m!r}",
+        "origin_marker = 1",
+        "",
+    ]))
 
 
 def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int

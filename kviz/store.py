@@ -27,6 +27,7 @@ from kviz.manifest import MANIFEST_NAME, Manifest, read_manifest
 DATA_ROOT_ENV = "KVIZ_DATA_ROOT"
 DEFAULT_DATA_ROOT = Path("recordings")
 CALIBRATION_DIR = "calibration"
+TARGET_NAME = "target.toml"  # calibration/target.toml: the marker prints (kviz.calibration_run)
 TRUTH_DIR = "truth"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 _STAGING_SUFFIX = ".staging"
