@@ -120,6 +120,7 @@ class RigCalibration:
             "joint": origin_from_sensor_joint,
             "icp": origin_from_sensor_icp,
         }
+        self.origin_stages_ = staged
         self.stages_ = {stage: {s: self.world_from_origin_ @ pose for s, pose in poses.items()}
                         for stage, poses in staged.items()}
         self.world_from_sensor_ = self.stages_["icp"]

@@ -90,26 +90,34 @@ def _target_problems(target: TargetSpec) -> str | None:
 
 def calibrate_session(session_dir: Path, target: TargetSpec,
                       advance: Callable[[str], None] = lambda _: None) -> SessionCalibration:
-    """Reads each capture once and detects its markers (two sensors at a time: JPEG decoding
-    and OpenCV release the GIL), then calibrates the rig."""
+    """Reads each capture once and detects its markers, then calibrates the rig."""
     session_dir = Path(session_dir)
-    files = capture_files(session_dir)
     calibration = RigCalibration(target)
-    captures, first_frames = [], {}
-    with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:
-        jobs = [pool.submit(_read_capture, calibration, s, p) for s, p in files.items()]
-        for job in jobs:
-            capture, first_frame = job.result()
-            captures.append(capture)
-            first_frames[capture.sensor_id] = first_frame
-            advance(f"markers detected: {capture.sensor_id}")
+    captures, first_frames = read_captures(session_dir, calibration, advance)
     try:
         calibration.calibrate(captures)
     except CalibrationError as error:
         raise KvizError(f"{session_dir}: calibration failed: {error}") from None
     advance("calibrated")
-    return SessionCalibration(session_dir, target, calibration, files, first_frames,
-                              calibration.clouds_sensor_m_)
+    return SessionCalibration(session_dir, target, calibration, capture_files(session_dir),
+                              first_frames, calibration.clouds_sensor_m_)
+
+
+def read_captures(session_dir: Path, calibration: RigCalibration,
+                  advance: Callable[[str], None] = lambda _: None
+                  ) -> tuple[list[SensorCapture], dict[str, np.ndarray]]:
+    """Every sensor's capture with its markers detected (two sensors at a time: JPEG decoding
+    and OpenCV release the GIL), and its first colour frame."""
+    captures, first_frames = [], {}
+    with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:
+        jobs = [pool.submit(_read_capture, calibration, s, p)
+                for s, p in capture_files(session_dir).items()]
+        for job in jobs:
+            capture, first_frame = job.result()
+            captures.append(capture)
+            first_frames[capture.sensor_id] = first_frame
+            advance(f"markers detected: {capture.sensor_id}")
+    return captures, first_frames
 
 
 def _read_capture(calibration: RigCalibration, sensor_id: str, path: Path

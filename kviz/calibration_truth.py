@@ -30,3 +30,15 @@ def true_rig_in_world(session_dir: Path, origin_marker: int = 1
     sensors = {s: world_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
     markers = {m: world_from_sim @ c.world_from_marker for m, c in truth.markers.items()}
     return sensors, markers
+
+
+def true_rig_in_origin_marker(session_dir: Path, origin_marker: int = 1
+                              ) -> dict[str, np.ndarray]:
+    """{sensor: origin_from_sensor}: the true rig in the origin marker's frame, the frame every
+    calibration stage works in before the floor sets the world."""
+    path = Path(session_dir) / RIG_TRUTH
+    truth = read_calibration(path)
+    if origin_marker not in truth.markers:
+        raise file_error(path, f"no [markers.{origin_marker}] table: the origin is unknown")
+    origin_from_sim = rigid.invert(truth.markers[origin_marker].world_from_marker)
+    return {s: origin_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
