@@ -187,8 +187,9 @@ def _log_graph(rec, result: RigCalibration) -> None:
             sensor, marker = (a, b) if a.startswith("K") else (b, a)
             middle = f"{sensor}-{marker}"
             path_edges |= {(a, middle), (middle, b)}
-    rec.log(layout.CALIB_GRAPH_PATHS, rr.GraphNodes(nodes, positions=positions, colors=colors),
-            static=True)
+    # The same nodes at the same places, unlabelled, so that the arrows overlay the edges.
+    rec.log(layout.CALIB_GRAPH_PATHS, rr.GraphNodes(nodes, positions=positions, colors=colors,
+                                                    show_labels=False), static=True)
     rec.log(layout.CALIB_GRAPH_PATHS, rr.GraphEdges(sorted(path_edges), graph_type="directed"),
             static=True)
 

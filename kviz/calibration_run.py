@@ -226,7 +226,7 @@ def summary_markdown(session: SessionCalibration) -> str:
         icp_mm = "-" if f["icp_rmse_m"] is None else f"{1000 * f['icp_rmse_m']:.1f}"
         lines.append(f"| {sensor_id} | {', '.join(map(str, f['markers_seen']))} | "
                      f"{' - '.join(f['path'])} | {1000 * f['marker_rmse_m']:.2f} | {icp_mm} | "
-                     f"{'accepted' if f['icp_accepted'] else 'rejected'}: {f['icp_note']} |")
+                     f"{f['icp_note']} |")
     lines += ["", f"Floor plane RMS: {1000 * session.result.floor_.rmse_m:.1f} mm."]
     if session.result.notes_:
         lines += ["", "## Notes", *[f"- {n}" for n in session.result.notes_]]
