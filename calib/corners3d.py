@@ -27,6 +27,7 @@ from kviz.vocabulary import DEPTH_RANGE_M, CameraIntrinsics
 
 INSIDE_SHRINK = 0.8  # keep depth points inside the outline scaled by this about its centroid
 MIN_PLANE_POINTS = 30
+GROW_SCALE = 1.4  # then also the points around it, out to the outline scaled by this, on its plane
 # A print whose depth covers less of it than this is beyond the depth range in part (the
 # Kinect reports no depth past 4.5 m) or under holes: its plane would be a guess.
 MIN_DEPTH_COVERAGE = 0.6
@@ -74,7 +75,11 @@ def lift_corners(corners_px_per_frame: np.ndarray, depth_frames_mm: np.ndarray,
     mean_corners_px = corners[seen].mean(axis=0)
     spread_px = float(corners[seen].std(axis=0).max()) if seen.sum() > 1 else 0.0
     points_sensor = _points_on_print(mean_corners_px, depth_frames_mm, cameras)
-    plane = plane_in_frame(rigid.invert(cameras.sensor_from_color), fit_plane(points_sensor))
+    plane_sensor = fit_plane(points_sensor)
+    if GROW_SCALE > INSIDE_SHRINK:
+        plane_sensor = _grown_plane(mean_corners_px, depth_frames_mm, cameras, plane_sensor,
+                                    points_sensor)
+    plane = plane_in_frame(rigid.invert(cameras.sensor_from_color), plane_sensor)
     rays = pixel_rays(mean_corners_px, cameras.color)
     along = rays @ plane.normal
     if np.any(np.abs(along) < 1e-6):
@@ -88,11 +93,27 @@ def lift_corners(corners_px_per_frame: np.ndarray, depth_frames_mm: np.ndarray,
 
 
 def _points_on_print(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
-                     cameras: SensorCameras) -> np.ndarray:
-    """Depth points of every frame, in the sensor frame, that project inside the shrunk
-    outline in the colour image."""
+                     cameras: SensorCameras, scale: float = INSIDE_SHRINK) -> np.ndarray:
+    """Depth points of every frame, in the sensor frame, that project inside the outline
+    scaled by `scale` about its centroid, checked for enough depth coverage."""
+    points, expected = _points_in_outline(corners_px, depth_frames_mm, cameras, scale)
+    if len(points) < MIN_PLANE_POINTS:
+        raise CornerLiftError(
+            f"only {len(points)} depth points on the print (need {MIN_PLANE_POINTS}): "
+            "beyond the depth range or under depth holes")
+    coverage = len(points) / expected
+    if coverage < MIN_DEPTH_COVERAGE:
+        raise CornerLiftError(
+            f"depth covers only {coverage:.0%} of the print (need {MIN_DEPTH_COVERAGE:.0%}): "
+            "partly beyond the depth range or under depth holes")
+    return points
+
+
+def _points_in_outline(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
+                       cameras: SensorCameras, scale: float) -> tuple[np.ndarray, float]:
+    """(points in the sensor frame, how many a fully covered outline would give)."""
     centroid = corners_px.mean(axis=0)
-    outline = centroid + INSIDE_SHRINK * (corners_px - centroid)
+    outline = centroid + scale * (corners_px - centroid)
     lo, hi = np.floor(outline.min(axis=0)).astype(int), np.ceil(outline.max(axis=0)).astype(int)
     mask = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), np.uint8)
     cv2.fillPoly(mask, [np.round(outline - lo).astype(np.int32)], 1)
@@ -108,18 +129,31 @@ def _points_on_print(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
         inside[inside] = mask[pixels[inside, 1], pixels[inside, 0]] > 0
         kept.append(points[inside])
     points = np.concatenate(kept) if kept else np.zeros((0, 3))
-    if len(points) < MIN_PLANE_POINTS:
-        raise CornerLiftError(
-            f"only {len(points)} depth points on the print (need {MIN_PLANE_POINTS}): "
-            "beyond the depth range or under depth holes")
     # The outline's area in depth pixels: the cameras stand 5 cm apart and look the same way.
     expected = mask.sum() * (cameras.depth.fx_px / cameras.color.fx_px) ** 2 * len(kept)
-    coverage = len(points) / expected
-    if coverage < MIN_DEPTH_COVERAGE:
-        raise CornerLiftError(
-            f"depth covers only {coverage:.0%} of the print (need {MIN_DEPTH_COVERAGE:.0%}): "
-            "partly beyond the depth range or under depth holes")
-    return points
+    return points, float(expected)
+
+
+def _grown_plane(corners_px, depth_frames_mm, cameras, inner: MarkerPlane,
+                 inner_points: np.ndarray) -> MarkerPlane:
+    """The plane refitted with the depth points around the print (its margin, the board it is
+    on) that lie on the inner fit's plane: more points over a wider extent pin the normal
+    down better. Points off the plane (the background, the stand, flying pixels) are not
+    taken."""
+    around, _ = _points_in_outline(corners_px, depth_frames_mm, cameras, GROW_SCALE)
+    inner_residual = _ray_residual_m(inner_points, inner)
+    limit = OUTLIER_ROBUST_SDS * 1.4826 * np.median(np.abs(inner_residual))
+    on_plane = np.abs(_ray_residual_m(around, inner)) <= limit
+    if on_plane.sum() <= len(inner_points):
+        return inner
+    return fit_plane(around[on_plane])
+
+
+def _ray_residual_m(points_m: np.ndarray, plane: MarkerPlane) -> np.ndarray:
+    """Measured minus the plane's depth along each point's ray."""
+    rays = points_m / points_m[:, 2:]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return points_m[:, 2] - plane.offset_m / (rays @ plane.normal)
 
 
 def plane_in_frame(target_from_source: np.ndarray, plane: MarkerPlane) -> MarkerPlane:

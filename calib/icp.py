@@ -121,7 +121,8 @@ class MultiwayIcp:
     all the others). A voxel centroid of k depth pixels at depth Z has the standard error
     sigma(Z) / sqrt(k), sigma(Z) = noise_near_m + noise_growth_m_per_m2 (Z - 0.5 m)^2 (the shape
     of Corti et al. 2016). That information counts every point as independent, so it is
-    overconfident: marker_sigma_m/deg (tuned on the simulated avenue, not a measured marker
+    overconfident: marker_sigma_m/deg (tuned on eight simulated avenue rigs with
+    bench/calibration_accuracy.py, not a measured marker
     accuracy) set how firmly the markers hold what the surfaces barely fix.
     """
 
@@ -138,8 +139,8 @@ class MultiwayIcp:
     degenerate_ratio: float = 1e-3  # directions with information below this x the largest: free
     noise_near_m: float = 0.0015
     noise_growth_m_per_m2: float = 0.001
-    marker_sigma_m: float = 0.002  # the marker poses' weight against ICP's (see above)
-    marker_sigma_deg: float = 0.1
+    marker_sigma_m: float = 0.001  # the marker poses' weight against ICP's (see above)
+    marker_sigma_deg: float = 0.05
     results_: dict[str, SensorIcpResult] = field(default_factory=dict, init=False)
     iterations_: list[IcpIteration] = field(default_factory=list, init=False)
     pairs_: list[PairRegistration] = field(default_factory=list, init=False)
