@@ -9,8 +9,10 @@ from pathlib import Path
 
 from kviz import __version__
 from kviz.calibrate_command import add_calibrate_parser
+from kviz.compare_command import add_compare_parser
 from kviz.errors import KvizError
 from kviz.reference_command import add_reference_parser
+from kviz.study_command import add_study_parsers
 
 EXIT_BAD_INPUT = 2
 
@@ -44,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_calibrate_parser(commands)
     _add_analyze(commands)
     add_reference_parser(commands)
+    add_study_parsers(commands)
+    add_compare_parser(commands)
     _add_sim(commands)
     _add_sim_realism(commands)
     return parser

@@ -1,0 +1,90 @@
+"""`kviz study STUDY_DIR` and `kviz sim-study --out DIR`: the paper's validation study, on a
+study in the store or on a freshly simulated one (10 subjects x 10 walks on the avenue rig,
+calibrated with `kviz calibrate`'s pipeline, the reference from each walk's truth C3D)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from kviz.errors import file_error
+from kviz.progress import progress_bar
+
+REPORT_DIR = "study"
+
+
+def add_study_parsers(commands) -> None:
+    study = commands.add_parser(
+        "study", help="agreement with the mocap reference over a whole study (Tables 1-3)",
+        description="Analyses every recording below STUDY_DIR one-sided (left sensors) and "
+        "two-sided (all), with paper and robust fusion, extracts the same gait from each "
+        "recording's mocap reference, matches the steps and writes the paper's Tables 1-3 "
+        "(Markdown, CSV, JSON), Bland-Altman plots and a report beside the paper's values.")
+    study.add_argument("study", type=Path, metavar="STUDY_DIR")
+    _add_study_options(study)
+    study.set_defaults(run=run_study_command)
+
+    sim_study = commands.add_parser(
+        "sim-study", help="simulate the paper's study on the avenue rig, calibrate, evaluate",
+        description="Simulates 10 subjects x 10 walks (each subject's own gait, left foot "
+        "first) on the six-sensor avenue rig with a mocap reference, calibrates the rig from "
+        "its marker captures, and runs `kviz study` on it.")
+    sim_study.add_argument("--out", type=Path, required=True, metavar="DIR",
+                           help="a new folder for the session and its study report")
+    sim_study.add_argument("--subjects", type=int, default=10)
+    sim_study.add_argument("--walks", type=int, default=10, help="walks per subject")
+    sim_study.add_argument("--seed", type=int, default=1)
+    _add_study_options(sim_study)
+    sim_study.set_defaults(run=run_sim_study_command)
+
+
+def _add_study_options(parser) -> None:
+    parser.add_argument("--calibration", type=Path, metavar="TOML",
+                        help="world_from_sensor from this file for every recording, instead "
+                        "of each session's calibration.toml")
+    parser.add_argument("--report", type=Path, metavar="DIR",
+                        help=f"where to write the report (default: STUDY_DIR/{REPORT_DIR})")
+    parser.add_argument("--window-s", type=float, default=0.3,
+                        help="steps of the two systems match within this time (default 0.3)")
+    parser.add_argument("--processes", type=int, default=2)
+    parser.add_argument("--json", action="store_true", help="print every figure as JSON")
+
+
+def run_study_command(args) -> int:
+    from kviz import api
+    from kviz.study import run_study
+    from kviz.study_report import figure_rows, report_markdown, write_report
+
+    n_recordings = len(api.find_recordings(args.study))
+    if n_recordings == 0:
+        raise file_error(args.study, "no recordings (folders with a manifest.json) below it")
+    with progress_bar(n_recordings, "analysing recordings") as advance:
+        result = run_study(args.study, calibration=args.calibration, processes=args.processes,
+                           window_s=args.window_s, advance=advance)
+    written = write_report(result, args.report or args.study / REPORT_DIR)
+    if args.json:
+        from kviz.study_report import _json_safe
+
+        print(json.dumps(_json_safe({"figures": figure_rows(result),
+                                     "written": [str(p) for p in written]}), indent=1))
+        return 0
+    print(report_markdown(result))
+    print(f"wrote {len(written)} files to {args.report or args.study / REPORT_DIR}")
+    return 0
+
+
+def run_sim_study_command(args) -> int:
+    from capture.sim.scenario import scenario_from_dict
+    from kviz.calibration_run import calibrate_session, read_target, write_outputs
+    from kviz.sim_session import simulate
+
+    if args.out.exists():
+        raise file_error(args.out, "exists already; nothing was overwritten")
+    scenario = scenario_from_dict({
+        "seed": args.seed, "n_subjects": args.subjects, "rig": {"preset": "avenue"},
+        "recordings": {"trials_per_subject": args.walks, "depth_in_recordings": False},
+    })
+    session = simulate(scenario, args.out / "session").session_dir
+    write_outputs(calibrate_session(session, read_target(session)))
+    args.study = session
+    return run_study_command(args)

@@ -1,0 +1,110 @@
+"""`kviz study` on a small simulated study: the four variants, the reference on the
+recording's clock, the figures behind the tables, the written report and the CLI."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from capture.sim.scenario import scenario_from_dict
+from gait.agreement import agreement
+from gait.step_matching import Level, level_values
+from kviz.cli import main
+from kviz.errors import KvizError
+from kviz.sim_session import simulate
+from kviz.steps_csv import read_steps_csv
+from kviz.study import VARIANTS, reference_rows, run_study
+from kviz.study_report import ROWS, figure_rows, write_report
+
+
+@pytest.fixture(scope="module")
+def study_session(tmp_path_factory):
+    scenario = scenario_from_dict({
+        "seed": 3, "n_subjects": 2, "rig": {"preset": "avenue"},
+        "recordings": {"trials_per_subject": 2, "calibration_frames": 1,
+                       "depth_in_recordings": False},
+    })
+    return simulate(scenario, tmp_path_factory.mktemp("study") / "session").session_dir
+
+
+@pytest.fixture(scope="module")
+def study(study_session):
+    return run_study(study_session, calibration=study_session / "truth" / "rig.toml",
+                     processes=2)
+
+
+def test_the_reference_is_on_the_recordings_clock(study_session):
+    # The reference C3D's gait, shifted by truth.toml's offset, lands on the simulator's true
+    # steps (truth/<walk>/steps.csv, written from the true foot placements).
+    walk = study_session / "S01-walk01"
+    rows = reference_rows(walk, "S01")
+    truth = read_steps_csv(study_session / "truth" / walk.name / "steps.csv")
+    for row in rows:
+        nearest = min(truth, key=lambda t: abs(t["t_s"] - row["t_s"]))
+        assert abs(nearest["t_s"] - row["t_s"]) < 0.06
+        assert nearest["side"].value == row["side"]
+
+
+def test_every_variant_matches_the_reference_steps_and_counts_the_rest(study):
+    assert [v.variant for v in study.variants] == list(VARIANTS)
+    assert len(study.recordings) == 4
+    for result in study.variants:
+        matching = result.matching
+        assert len(matching.pairs) >= 20, result.variant
+        # every reference step is either matched or reported unmatched
+        assert len(matching.pairs) + len(matching.unmatched_b) == study.n_reference_steps
+        for pair in matching.pairs:
+            assert pair.a.side == pair.b.side and pair.a.recording == pair.b.recording
+            assert abs(pair.a.t_s - pair.b.t_s) <= matching.window_s
+
+
+def test_table_figures_are_the_agreement_of_the_matched_steps(study):
+    rows = figure_rows(study)
+    assert len(rows) == len(VARIANTS) * len(ROWS)
+    result = study.variants[1]  # two-sided robust
+    a, b = level_values(result.matching, "step_length_m")[Level.L]
+    expected = agreement(a, b)
+    row = next(r for r in rows if r["variant"] == result.variant.name
+               and r["row"] == "Step length L (cm)")
+    assert row["n"] == expected.n
+    assert row["bias"] == pytest.approx(100 * expected.bias)
+    assert row["icc_a1"] == pytest.approx(expected.icc_a1)
+    # independently: the bias is the mean difference of the pairs, in cm
+    use = np.isfinite(a) & np.isfinite(b)
+    assert row["bias"] == pytest.approx(100 * np.mean(a[use] - b[use]))
+    # two-sided tracking agrees better with the reference than one-sided on step width
+    by_name = {r["variant"]: r for r in rows if r["row"] == "Step width R (cm)"}
+    assert by_name["two-sided robust"]["rpc"] < by_name["one-sided robust"]["rpc"]
+
+
+def test_the_report_files(study, tmp_path):
+    written = write_report(study, tmp_path / "report")
+    names = {p.name for p in written}
+    assert {"tables.md", "report.md", "tables.csv", "tables.json"} <= names
+    tables = (tmp_path / "report" / "tables.md").read_text()
+    for row in ROWS:
+        assert row.label in tables
+    figures = json.loads((tmp_path / "report" / "tables.json").read_text())
+    assert all(f["icc_a1"] is None or -1 <= f["icc_a1"] <= 1 for f in figures)
+    plots = [p for p in written if p.suffix == ".png"]
+    assert len(plots) >= 4 * 4  # every variant, every parameter at least at L
+    with Image.open(plots[0]) as image:
+        assert image.size[0] > 300 and image.size[1] > 200
+
+
+def test_study_command(study_session, tmp_path, capsys):
+    assert main(["study", str(study_session), "--calibration",
+                 str(study_session / "truth" / "rig.toml"), "--report", str(tmp_path / "r"),
+                 "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)["figures"]
+    speed = next(f for f in figures if f["parameter"] == "walking_speed_m_s"
+                 and f["variant"] == "two-sided robust")
+    assert speed["n"] == 2  # one per subject
+    assert math.isfinite(speed["mean_a"]) and 100 < speed["mean_a"] < 160  # cm/s
+    # without a calibration the study says which file is missing
+    with pytest.raises(KvizError, match=r"calibration\.toml: missing: calibrate the session"):
+        run_study(study_session, processes=1)
+    assert main(["study", str(tmp_path / "empty")]) == 2
+    assert "no recordings" in capsys.readouterr().err
