@@ -207,3 +207,14 @@ TRACKING_STATE = "tracking_state"  # custom component on the skeleton entity, ui
 def column(entity_path: str, component: str) -> str:
     """A dataframe column name: column("world/sensors/K1/skeleton", "Points3D:positions")."""
     return f"/{entity_path.lstrip('/')}:{component}"
+
+
+# --- Studies (study.rrd) -----------------------------------------------------------------------
+
+STUDY_TABLES = "study/tables"
+STUDY_REPORT = "study/report"
+
+
+def study_bland_altman(variant: str, plot: str) -> str:
+    """EncodedImage: one Bland-Altman plot (PNG) of one variant, e.g. two-sided_robust."""
+    return f"study/bland_altman/{variant}/{plot}"

@@ -131,9 +131,45 @@ def write_report(result: StudyResult, out_dir: Path) -> list[Path]:
                        ("tables.json", json.dumps(_json_safe(figure_rows(result)), indent=1))):
         write_text_atomically(out_dir / name, text)
         written.append(out_dir / name)
+    plots = []
     for variant_result in result.variants:
-        written += bland_altman_plots(variant_result, out_dir / "bland_altman")
+        plots += bland_altman_plots(variant_result, out_dir / "bland_altman")
+    written += plots
+    written.append(write_study_rrd(result, out_dir / "study.rrd", plots))
     return written
+
+
+def write_study_rrd(result: StudyResult, path: Path, plots: list[Path]) -> Path:
+    """The report, the tables and every Bland-Altman plot, for the viewer."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    from kviz import layout
+
+    blueprint = rrb.Blueprint(rrb.Horizontal(
+        rrb.Tabs(rrb.TextDocumentView(origin=layout.STUDY_REPORT, name="report"),
+                 rrb.TextDocumentView(origin=layout.STUDY_TABLES, name="tables")),
+        rrb.Tabs(*[rrb.Grid(*[rrb.Spatial2DView(
+            origin=layout.study_bland_altman(p.parent.name, p.stem), name=p.stem)
+            for p in plots if p.parent.name == variant and p.stem.endswith(("_L", "_R"))],
+            name=variant.replace("_", " ")) for variant in dict.fromkeys(p.parent.name
+                                                                         for p in plots)]),
+        column_shares=[2, 3]), collapse_panels=True)
+    rec = rr.RecordingStream(layout.APPLICATION_ID)
+    temporary = path.with_name(f".{path.name}.tmp")
+    rec.save(temporary, default_blueprint=blueprint)
+    rec.send_recording_name(f"study {result.study_dir.name}")
+    rec.log(layout.STUDY_REPORT, rr.TextDocument(report_markdown(result),
+                                                 media_type="text/markdown"), static=True)
+    rec.log(layout.STUDY_TABLES, rr.TextDocument(tables_markdown(result),
+                                                 media_type="text/markdown"), static=True)
+    for plot in plots:
+        rec.log(layout.study_bland_altman(plot.parent.name, plot.stem),
+                rr.EncodedImage(contents=plot.read_bytes(), media_type="image/png"), static=True)
+    rec.flush()
+    rec.disconnect()
+    temporary.replace(path)
+    return path
 
 
 def bland_altman_plots(variant_result: VariantResult, folder: Path) -> list[Path]:

@@ -82,7 +82,7 @@ def test_table_figures_are_the_agreement_of_the_matched_steps(study):
 def test_the_report_files(study, tmp_path):
     written = write_report(study, tmp_path / "report")
     names = {p.name for p in written}
-    assert {"tables.md", "report.md", "tables.csv", "tables.json"} <= names
+    assert {"tables.md", "report.md", "tables.csv", "tables.json", "study.rrd"} <= names
     tables = (tmp_path / "report" / "tables.md").read_text()
     for row in ROWS:
         assert row.label in tables
@@ -92,6 +92,11 @@ def test_the_report_files(study, tmp_path):
     assert len(plots) >= 4 * 4  # every variant, every parameter at least at L
     with Image.open(plots[0]) as image:
         assert image.size[0] > 300 and image.size[1] > 200
+    # the viewer's copy holds every plot
+    from kviz.rrd_files import open_rrd
+
+    entities = open_rrd(tmp_path / "report" / "study.rrd").entity_paths()
+    assert sum(e.startswith("study/bland_altman/") for e in entities) == len(plots)
 
 
 def test_study_command(study_session, tmp_path, capsys):
