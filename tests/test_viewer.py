@@ -11,11 +11,18 @@ from PIL import Image
 
 from kviz.sensor_writer import sensor_color_rgb
 
-RERUN_BINARY = Path(sys.executable).parents[1].glob("lib/python3*/site-packages/rerun_cli/rerun")
+
+def rerun_binary() -> Path:
+    """The viewer binary the rerun-sdk wheel ships (the `rerun` script on PATH wraps it)."""
+    found = sorted(Path(sys.executable).parents[1].glob(
+        "lib/python3*/site-packages/rerun_cli/rerun"))
+    if not found:
+        raise FileNotFoundError("no rerun_cli/rerun binary in this environment")
+    return found[0]
 
 
 def screenshot(files, out: Path) -> np.ndarray:
-    binary = next(iter(RERUN_BINARY))
+    binary = rerun_binary()
     subprocess.run(
         [str(binary), "--headless", "--screenshot-to", str(out), "--window-size", "1200x800",
          *map(str, files)],
