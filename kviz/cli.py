@@ -56,15 +56,20 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_demo(commands) -> None:
     demo = commands.add_parser(
         "demo",
-        help="the main job on what exists so far: import a real GIST walk and inspect it",
-        description="Imports one real six-Kinect GIST walk into the store (once), checks it and "
-        "prints its summary and how to open it in the Rerun viewer.",
+        help="the main job: simulate the six-sensor avenue rig, calibrate, analyse, compare",
+        description="Simulates a six-sensor avenue session (marker captures, a walk, a VICON-like "
+        "reference), calibrates the rig from its markers, analyses the walk, compares its steps "
+        "with the reference and prints where the files are and how to open them. Reuses what "
+        "an earlier run made. --gist instead imports and analyses a real GIST walk.",
     )
+    demo.add_argument("--gist", action="store_true",
+                      help="the real-data demo: import a GIST walk and analyse its sensor pairs")
     demo.add_argument(
         "--root", type=Path, help="data root (default: $KVIZ_DATA_ROOT or recordings/)"
     )
     demo.add_argument(
-        "--walk", type=Path, help="GIST walk folder (default: shared data human1_normal1)"
+        "--walk", type=Path, help="with --gist: the GIST walk folder (default: shared data "
+        "human1_normal1)"
     )
     demo.set_defaults(run=_run_demo)
 
@@ -249,9 +254,13 @@ def _run_inspect(args) -> int:
 
 
 def _run_demo(args) -> int:
-    from kviz.demo import run_demo
+    if args.gist or args.walk:
+        from kviz.demo import run_demo
 
-    return run_demo(root=args.root, walk=args.walk)
+        return run_demo(root=args.root, walk=args.walk)
+    from kviz.sim_demo import run_sim_demo
+
+    return run_sim_demo(root=args.root)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,8 @@
-"""`kviz demo`, for now: a real six-Kinect GIST walk imported into the store, checked, summarised,
+"""`kviz demo --gist`: a real six-Kinect GIST walk imported into the store, checked, summarised,
 and each of its concurrent sensor pairs analysed (residual clock offsets corrected).
 
-The simulated six-sensor avenue demo (calibrate, record, analyse, compare) replaces this once
-the simulator, calibration and gait stages exist (issues 4-7). Until then the demo runs what
-exists, on shipped real data.
+The main demo (`kviz demo`, kviz/sim_demo.py) runs on the simulated avenue rig; this one shows
+the same analysis on shipped real data.
 """
 
 from __future__ import annotations

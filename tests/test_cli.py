@@ -115,3 +115,30 @@ def test_demo_imports_once_and_reports(tmp_path, gist_walk):
     again = run("demo", "--root", tmp_path, "--walk", gist_walk)
     assert again.returncode == 0 and "exists already" in again.stdout
     assert len(list(tmp_path.rglob("manifest.json"))) == 1
+
+
+@pytest.mark.slow
+def test_demo_simulates_calibrates_analyses_and_compares_once(tmp_path):
+    from gait.step_matching import match_steps, timed_steps
+    from kviz.steps_csv import read_steps_csv
+
+    first = run("demo", "--root", tmp_path)
+    assert first.returncode == 0, first.stderr
+    assert "kviz against the simulated VICON reference" in first.stdout
+    session = tmp_path / "demo" / "S01" / "avenue"
+    walk = session / "S01-walk01"
+    for path in (session / "calibration" / "calibration.toml",
+                 session / "calibration" / "calibration.rrd",
+                 walk / "analysis.rrd", walk / "steps.csv"):
+        assert path.is_file(), path
+    # the steps written, with the calibrated rig, against the simulator's true steps
+    matching = match_steps(timed_steps(read_steps_csv(walk / "steps.csv")),
+                           timed_steps(read_steps_csv(session / "truth" / walk.name /
+                                                      "steps.csv")))
+    assert len(matching.pairs) >= 6 and not matching.unmatched_a
+    for pair in matching.pairs:
+        assert abs(pair.a.parameters["step_length_m"]
+                   - pair.b.parameters["step_length_m"]) < 0.06
+    again = run("demo", "--root", tmp_path)
+    assert again.returncode == 0 and "reusing it" in again.stdout
+    assert len(list(tmp_path.rglob("manifest.json"))) == 1
