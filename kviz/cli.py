@@ -13,6 +13,7 @@ from kviz.compare_command import add_compare_parser
 from kviz.errors import KvizError
 from kviz.reference_command import add_reference_parser
 from kviz.study_command import add_study_parsers
+from kviz.view_command import add_view_parsers
 
 EXIT_BAD_INPUT = 2
 
@@ -48,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_reference_parser(commands)
     add_study_parsers(commands)
     add_compare_parser(commands)
+    add_view_parsers(commands)
     _add_sim(commands)
     _add_sim_realism(commands)
     return parser

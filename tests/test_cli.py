@@ -142,3 +142,25 @@ def test_demo_simulates_calibrates_analyses_and_compares_once(tmp_path):
     again = run("demo", "--root", tmp_path)
     assert again.returncode == 0 and "reusing it" in again.stdout
     assert len(list(tmp_path.rglob("manifest.json"))) == 1
+
+
+def test_view_and_screenshot_pick_the_files_of_a_recording_or_session(tmp_path):
+    from kviz.view_command import files_to_view
+
+    session = tmp_path / "session"
+    walk = session / "S01-walk01"
+    (session / "truth" / walk.name).mkdir(parents=True)
+    (session / "calibration").mkdir()
+    walk.mkdir()
+    for name in ("K2.rrd", "K1.rrd", "analysis.rrd"):
+        (walk / name).write_bytes(b"")
+    (session / "truth" / walk.name / "truth.rrd").write_bytes(b"")
+    (session / "calibration" / "calibration.rrd").write_bytes(b"")
+    assert [p.name for p in files_to_view(walk)] == ["analysis.rrd", "K1.rrd", "K2.rrd",
+                                                      "truth.rrd"]
+    assert [p.name for p in files_to_view(session)] == ["calibration.rrd"]
+    dry = run("view", walk, "--dry-run")
+    assert dry.returncode == 0 and "analysis.rrd" in dry.stdout
+    expect_bad_input(run("view", tmp_path / "nowhere"), "no such file or folder")
+    expect_bad_input(run("screenshot", tmp_path, "--out", tmp_path / "x.png"),
+                     "no .rrd files to view here")
