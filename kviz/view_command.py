@@ -106,8 +106,9 @@ def run_screenshot(args) -> int:
         # The viewer writes analytics settings under XDG folders: keep them out of $HOME.
         env = {**os.environ, "XDG_CONFIG_HOME": settings, "XDG_DATA_HOME": settings}
         done = subprocess.run(
-            [str(rerun_binary()), "--headless", "--screenshot-to", str(out), "--window-size",
-             args.size, *map(str, files)],
+            # --new: never hand the files to a viewer already running on the default port.
+            [str(rerun_binary()), "--headless", "--new", "--screenshot-to", str(out),
+             "--window-size", args.size, *map(str, files)],
             capture_output=True, text=True, timeout=300, env=env, check=False)
     if done.returncode != 0 or not out.is_file():
         last = (done.stderr.strip().splitlines() or ["no output"])[-1]

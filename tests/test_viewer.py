@@ -24,8 +24,9 @@ def rerun_binary() -> Path:
 def screenshot(files, out: Path) -> np.ndarray:
     binary = rerun_binary()
     subprocess.run(
-        [str(binary), "--headless", "--screenshot-to", str(out), "--window-size", "1200x800",
-         *map(str, files)],
+        # --new: never hand the files to a viewer already running on the default port
+        [str(binary), "--headless", "--new", "--screenshot-to", str(out),
+         "--window-size", "1200x800", *map(str, files)],
         check=True, capture_output=True, timeout=120,
     )
     return np.asarray(Image.open(out).convert("RGB")).astype(int)
