@@ -8,6 +8,7 @@ import numpy as np
 from gait.events import HYSTERESIS_M, MIN_INTERVAL_S, Crossing, ankle_crossings
 from gait.steps import (
     FootPlacement,
+    PlacementRule,
     Step,
     foot_placements,
     steps_from_placements,
@@ -25,7 +26,9 @@ class GaitExtractor:
         min_interval_s: float = MIN_INTERVAL_S,
         exclude_first_left_step: bool = True,
         exclude_first_right_stride: bool = True,
+        placement: PlacementRule = PlacementRule.STANCE_MEDIAN,
     ):
+        self.placement = PlacementRule(placement)
         self.hysteresis_m = hysteresis_m
         self.min_interval_s = min_interval_s
         self.exclude_first_left_step = exclude_first_left_step
@@ -49,7 +52,7 @@ class GaitExtractor:
             hysteresis_m=self.hysteresis_m, min_interval_s=self.min_interval_s,
         )
         self.placements_: list[FootPlacement] = foot_placements(
-            self.crossings_, times_s, left_ankle_m, right_ankle_m
+            self.crossings_, times_s, left_ankle_m, right_ankle_m, self.placement
         )
         self.steps_: list[Step] = steps_from_placements(
             self.placements_, frame,

@@ -20,6 +20,7 @@ from gait.extract import GaitExtractor
 from gait.fusion import RobustFusion, fuse_mean
 from gait.resample import GRID_RATE_HZ, MAX_GAP_S, resample, time_grid
 from gait.smoothing import CUTOFF_HZ, lowpass
+from gait.steps import PlacementRule
 from gait.time_offsets import SensorOffsets
 from gait.walking_frame import WalkingFrame, walking_frame
 from kviz.vocabulary import Joint, TrackingState
@@ -60,6 +61,7 @@ class AnalysisOptions:
     reject_artefacts: bool = True  # jumps and merged legs (gait/artefacts.py)
     exclude_first_left_step: bool = True
     exclude_first_right_stride: bool = True
+    placement: PlacementRule = PlacementRule.STANCE_MEDIAN  # the paper's: AT_CROSSING
 
 
 @dataclass(frozen=True)
@@ -142,6 +144,7 @@ def analyse(sensors: list[SensorSkeletons], options: AnalysisOptions = AnalysisO
     gait = GaitExtractor(
         exclude_first_left_step=options.exclude_first_left_step,
         exclude_first_right_stride=options.exclude_first_right_stride,
+        placement=options.placement,
     ).extract(grid_s, fused[:, Joint.ANKLE_LEFT], fused[:, Joint.ANKLE_RIGHT], frame)
     return GaitAnalysis(
         grid_s=grid_s, sensor_ids=ids, used=used,

@@ -17,6 +17,7 @@ start with the left foot). Walking speed = sum of step lengths / sum of step tim
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,14 @@ from kviz.vocabulary import Side
 
 # A step longer than this in time means a placement was missed (a gap, or out of view).
 MAX_STEP_TIME_S = 1.5
+
+
+class PlacementRule(enum.StrEnum):
+    """Where a foot is placed: kviz's median of its ankle over the stance window, or the
+    paper's ankle position at the crossing instant ("the lateral distance between the feet,
+    at the time of a foot placement")."""
+    STANCE_MEDIAN = "stance_median"
+    AT_CROSSING = "at_crossing"
 
 
 @dataclass(frozen=True)
@@ -53,9 +62,11 @@ def foot_placements(
     times_s: np.ndarray,
     left_ankle_m: np.ndarray,
     right_ankle_m: np.ndarray,
+    rule: PlacementRule = PlacementRule.STANCE_MEDIAN,
 ) -> list[FootPlacement]:
     """One placement per crossing, of the stance foot: its median ankle position over the
-    stance window around the crossing."""
+    stance window around the crossing, or (AT_CROSSING) its position interpolated at the
+    crossing instant."""
     times_s = np.asarray(times_s, dtype=np.float64)
     event_times = np.array([c.time_s for c in crossings])
     typical_half_step = 0.5 * float(np.median(np.diff(event_times))) if len(crossings) > 1 else 0.3
@@ -67,12 +78,26 @@ def foot_placements(
         window = (times_s >= crossing.time_s - min(before, MAX_STEP_TIME_S) / 2) & (
             times_s <= crossing.time_s + min(after, MAX_STEP_TIME_S) / 2)
         ankle = left_ankle_m if crossing.stance is Side.LEFT else right_ankle_m
+        if rule is PlacementRule.AT_CROSSING:
+            placements.append(FootPlacement(crossing.stance, crossing.time_s,
+                                            _at_instant(times_s, ankle, crossing.time_s),
+                                            crossing.after_gap))
+            continue
         samples = ankle[window]
         samples = samples[np.isfinite(samples).all(axis=1)]
         position = np.median(samples, axis=0) if len(samples) else np.full(3, np.nan)
         placements.append(FootPlacement(crossing.stance, crossing.time_s, position,
                                         crossing.after_gap))
     return placements
+
+
+def _at_instant(times_s: np.ndarray, positions_m: np.ndarray, time_s: float) -> np.ndarray:
+    """(3,) linear interpolation at one instant; NaN where a neighbour is missing."""
+    k = int(np.searchsorted(times_s, time_s))
+    if k == 0 or k >= len(times_s):
+        return np.full(3, np.nan)
+    fraction = (time_s - times_s[k - 1]) / (times_s[k] - times_s[k - 1])
+    return (1 - fraction) * positions_m[k - 1] + fraction * positions_m[k]
 
 
 def steps_from_placements(

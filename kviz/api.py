@@ -20,6 +20,7 @@ from pathlib import Path
 import pandas as pd
 
 from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets
+from gait.steps import PlacementRule
 from kviz.analysis import AnalysisReport, analyse_recording, write_outputs
 from kviz.recording import Recording
 from kviz.steps_csv import step_rows
@@ -44,7 +45,7 @@ def analyse(recording: Recording | str | Path, *, fusion: str = "robust",
             sensors: str | tuple[str, ...] = "all", keep_first_steps: bool = False,
             clock_offsets_s: dict[str, float] | None = None, offsets: str = "estimate",
             calibration_file: str | Path | None = None, write: bool = False,
-            replace: bool = False) -> AnalysisReport:
+            replace: bool = False, placement: str = "stance_median") -> AnalysisReport:
     if not isinstance(recording, Recording):
         recording = open_recording(recording, calibration_file=calibration_file)
     options = AnalysisOptions(
@@ -53,6 +54,7 @@ def analyse(recording: Recording | str | Path, *, fusion: str = "robust",
         exclude_first_right_stride=not keep_first_steps,
         clock_offsets_s=dict(clock_offsets_s or {}),
         residual_offsets=ResidualOffsets(offsets),
+        placement=PlacementRule(placement),
     )
     report = analyse_recording(recording, options)
     if write:

@@ -131,6 +131,10 @@ def _add_analyze(commands) -> None:
         "--calibration", type=Path, metavar="TOML",
         help="world_from_sensor from this file instead of the session's calibration.toml "
         "(e.g. a simulated session's truth/rig.toml)")
+    analyze.add_argument("--placement", choices=["stance_median", "at_crossing"],
+                         default="stance_median",
+                         help="a foot's placement: the median of its ankle over the stance "
+                         "(default) or, as the paper, its ankle at the crossing instant")
     analyze.add_argument("--keep-first-steps", action="store_true",
                          help="keep the first left step and first right stride (the paper "
                          "leaves them out as the acceleration phase)")
@@ -143,6 +147,7 @@ def _add_analyze(commands) -> None:
 
 def _run_analyze(args) -> int:
     from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, sensor_selection
+    from gait.steps import PlacementRule
     from kviz.analysis import analyse_recording, write_outputs
     from kviz.recording import Recording
 
@@ -151,6 +156,7 @@ def _run_analyze(args) -> int:
         residual_offsets=ResidualOffsets(args.offsets),
         exclude_first_left_step=not args.keep_first_steps,
         exclude_first_right_stride=not args.keep_first_steps,
+        placement=PlacementRule(args.placement),
     )
     recording = Recording.open(args.recording, calibration_file=args.calibration)
     report = analyse_recording(recording, options)

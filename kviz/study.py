@@ -31,16 +31,20 @@ class Variant:
     tracking: str  # "one-sided" or "two-sided"
     sensors: str  # as kviz analyze --sensors
     fusion: str  # "paper" or "robust"
+    placement: str = "stance_median"  # gait.steps.PlacementRule
 
     @property
     def name(self) -> str:
         return f"{self.tracking} {self.fusion}"
 
 
+# `paper` is the paper's whole method: the equal-weight mean of the sensors and each foot
+# placed where its ankle is at the crossing ("the lateral distance between the feet, at the time
+# of a foot placement"); `robust` is kviz's fusion with the stance-median placement.
 VARIANTS = (
-    Variant("two-sided", "all", "paper"),
+    Variant("two-sided", "all", "paper", "at_crossing"),
     Variant("two-sided", "all", "robust"),
-    Variant("one-sided", "left", "paper"),
+    Variant("one-sided", "left", "paper", "at_crossing"),
     Variant("one-sided", "left", "robust"),
 )
 
@@ -116,7 +120,8 @@ def _analyse_recording(task: tuple[Path, Path | None]) -> tuple[dict, list[dict]
     subject = recording.manifest.subject or ""
     rows, warnings = {}, []
     for variant in VARIANTS:
-        report = api.analyse(recording, fusion=variant.fusion, sensors=variant.sensors)
+        report = api.analyse(recording, fusion=variant.fusion, sensors=variant.sensors,
+                             placement=variant.placement)
         rows[variant.name] = api.steps_frame(report).to_dict("records")
         warnings += [f"{recording_dir.name} ({variant.name}): {w}" for w in report.warnings]
     return rows, reference_rows(recording_dir, subject), warnings

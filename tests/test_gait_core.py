@@ -10,7 +10,7 @@ from gait.events import ankle_crossings
 from gait.extract import GaitExtractor
 from gait.resample import resample, time_grid
 from gait.smoothing import finite_runs, lowpass
-from gait.steps import walking_speed_m_s
+from gait.steps import PlacementRule, walking_speed_m_s
 from gait.walking_frame import walking_frame, walking_frame_from_feet
 from kviz.vocabulary import Side
 from tests.synthetic_walk import walk
@@ -106,6 +106,26 @@ def test_placements_and_steps_match_the_truth():
     np.testing.assert_allclose(strides, 2 * 0.72, atol=1e-6)
     assert np.isnan(steps[0].stride_length_m)
     assert result.walking_speed_m_s_ == pytest.approx(0.72 / 0.58, rel=0.01)
+
+
+def test_the_papers_placement_is_the_stance_ankle_at_the_crossing():
+    w = walk(step_length_m=0.72, step_width_m=0.11, step_time_s=0.58)
+    # a stance ankle that creeps forward 2 cm over the stance: the two rules now differ
+    creep = np.zeros_like(w.left_ankle_m)
+    creep[:, 0] = 0.02 * np.sin(2 * np.pi * w.times_s / (2 * 0.58))
+    left, right = w.left_ankle_m + creep, w.right_ankle_m + creep
+    frame = walking_frame(w.pelvis_m)
+    at_crossing = GaitExtractor(placement=PlacementRule.AT_CROSSING).extract(
+        w.times_s, left, right, frame)
+    for placement in at_crossing.placements_:
+        ankle = left if placement.side is Side.LEFT else right
+        expected = [np.interp(placement.time_s, w.times_s, ankle[:, axis]) for axis in range(3)]
+        np.testing.assert_allclose(placement.position_m, expected, atol=1e-9)
+    median = GaitExtractor().extract(w.times_s, left, right, frame)
+    assert [p.time_s for p in median.placements_] == [p.time_s for p in at_crossing.placements_]
+    differences = [np.linalg.norm(a.position_m - b.position_m)
+                   for a, b in zip(median.placements_, at_crossing.placements_, strict=True)]
+    assert max(differences) > 0.001
 
 
 def test_steps_belong_to_the_foot_placed_last():
