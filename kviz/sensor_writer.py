@@ -42,6 +42,8 @@ _FUSED_RGB = (245, 245, 245)  # the viewer background is dark
 _REFERENCE_RGB = (255, 215, 0)
 _TRUTH_RGB = (0, 230, 118)
 JPEG_QUALITY = 90
+TRACKED_RADIUS_M = 0.02
+INFERRED_RADIUS_M = 0.008
 
 
 def sensor_color_rgb(sensor_id: str) -> tuple[int, int, int]:
@@ -67,6 +69,13 @@ def skeleton_annotation_context() -> rr.AnnotationContext:
     classes.append(describe(layout.REFERENCE_CLASS_ID, "reference", _REFERENCE_RGB))
     classes.append(describe(layout.TRUTH_CLASS_ID, "truth", _TRUTH_RGB))
     return rr.AnnotationContext(classes)
+
+
+def joint_radii_m(states: np.ndarray) -> np.ndarray:
+    """Per joint: Tracked joints drawn as 2-cm balls, Inferred ones (the SDK's guesses) as
+    small 8-mm dots, so that a guess never looks like a measurement."""
+    return np.where(np.asarray(states) == TrackingState.INFERRED, INFERRED_RADIUS_M,
+                    TRACKED_RADIUS_M).astype(np.float32)
 
 
 def body_index_annotation_context() -> rr.AnnotationContext:
@@ -154,6 +163,7 @@ class SensorRrdWriter:
         lengths = np.full(n_frames, N_JOINTS)
         points = rr.Points3D.columns(
             positions=positions_m.reshape(-1, 3),
+            radii=joint_radii_m(states).reshape(-1),
             keypoint_ids=np.tile(np.arange(N_JOINTS, dtype=np.uint16), n_frames),
             class_ids=np.full(n_frames * N_JOINTS, class_id, dtype=np.uint16),
         ).partition(lengths=lengths)

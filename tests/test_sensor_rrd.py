@@ -46,6 +46,23 @@ def test_skeletons_round_trip_exactly(tmp_path, rng):
     np.testing.assert_allclose(stream.times_s, times_s, rtol=0, atol=1e-6)
 
 
+def test_inferred_joints_are_drawn_smaller_than_tracked_ones(tmp_path, rng):
+    from kviz import layout
+    from kviz.rrd_files import open_rrd
+
+    times_s, positions_m, states = random_skeletons(rng, 50)
+    path = tmp_path / "K2.rrd"
+    with SensorRrdWriter(path, "K2", "rec-1") as writer:
+        writer.write_skeletons(times_s, positions_m, states)
+    entity = layout.sensor_skeleton("K2")
+    table = open_rrd(path).table(layout.CAPTURE_TIME, entity)
+    radii = table.column(layout.column(entity, "Points3D:radii")).combine_chunks()
+    radii = np.asarray(radii.flatten().to_numpy(zero_copy_only=False)).reshape(states.shape)
+    inferred, tracked = states == TrackingState.INFERRED, states == TrackingState.TRACKED
+    assert inferred.any() and tracked.any()
+    assert np.all(radii[inferred] < radii[tracked].min())
+
+
 def test_images_round_trip(tmp_path, rng):
     depth = rng.integers(0, 4500, size=(3, 424, 512)).astype(np.uint16)
     body = rng.choice(np.array([0, 1, 255], np.uint8), size=(3, 424, 512))
