@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from blueprints.files import save_blueprint
 from blueprints.gait import gait_blueprint
 from gait.pipeline import (
     AnalysisError,
@@ -79,15 +80,17 @@ def write_outputs(report: AnalysisReport, *, replace: bool = False) -> tuple[Pat
     # Both are written aside first and put in place together: a failure leaves the old pair.
     temporary_rrd = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
     temporary_csv = csv_path.with_name(f".{STEPS_NAME}.new")
+    blueprint = gait_blueprint(list(report.analysis.sensor_ids))
     write_analysis_rrd(
         temporary_rrd, recording.manifest.recording_id, recording.name, report.analysis,
         summary_markdown(report), residual_offsets_s=estimated_offsets_s(report.analysis),
-        blueprint=gait_blueprint(list(report.analysis.sensor_ids)),
+        blueprint=blueprint,
     )
     write_steps_csv(temporary_csv, step_rows(report.steps, recording.name,
                                              recording.manifest.subject or ""), replace=True)
     temporary_rrd.replace(rrd_path)
     temporary_csv.replace(csv_path)
+    save_blueprint(blueprint, recording.path, "gait")
     return rrd_path, csv_path
 
 

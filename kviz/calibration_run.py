@@ -184,6 +184,7 @@ def calibration_record(session: SessionCalibration) -> Calibration:
 def write_outputs(session: SessionCalibration, *, replace: bool = False) -> tuple[Path, Path]:
     """calibration.toml and calibration.rrd, written aside and put in place together."""
     from blueprints.calibration import calibration_blueprint
+    from blueprints.files import save_blueprint
     from kviz.calibration_log import write_calibration_rrd
 
     folder = session.session_dir / CALIBRATION_DIR
@@ -194,11 +195,12 @@ def write_outputs(session: SessionCalibration, *, replace: bool = False) -> tupl
             raise file_error(path, "exists already; nothing was overwritten (use --force)")
     temporary_rrd = rrd_path.with_name(f".{CALIBRATION_RRD_NAME}.tmp")
     temporary_toml = toml_path.with_name(f".{toml_path.name}.new")
-    write_calibration_rrd(temporary_rrd, session, summary_markdown(session),
-                          blueprint=calibration_blueprint(session.result.sensor_ids_))
+    blueprint = calibration_blueprint(session.result.sensor_ids_)
+    write_calibration_rrd(temporary_rrd, session, summary_markdown(session), blueprint=blueprint)
     write_calibration(temporary_toml, calibration_record(session), replace=True)
     temporary_rrd.replace(rrd_path)
     temporary_toml.replace(toml_path)
+    save_blueprint(blueprint, folder, "calibration")
     return toml_path, rrd_path
 
 

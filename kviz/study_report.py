@@ -155,6 +155,9 @@ def write_study_rrd(result: StudyResult, path: Path, plots: list[Path]) -> Path:
             name=variant.replace("_", " ")) for variant in dict.fromkeys(p.parent.name
                                                                          for p in plots)]),
         column_shares=[2, 3]), collapse_panels=True)
+    from blueprints.files import save_blueprint
+
+    save_blueprint(blueprint, path.parent, "study")
     rec = rr.RecordingStream(layout.APPLICATION_ID)
     temporary = path.with_name(f".{path.name}.tmp")
     rec.save(temporary, default_blueprint=blueprint)

@@ -32,6 +32,9 @@ def add_view_parsers(commands) -> None:
         "native viewer; --web serves the web viewer on localhost and prints its address.")
     view.add_argument("path", type=Path, metavar="PATH")
     view.add_argument("--web", action="store_true", help="serve the web viewer on localhost")
+    view.add_argument("--blueprint", metavar="NAME",
+                      help="lay the viewer out with NAME.rbl from beside the files (gait, "
+                      "calibration, study)")
     view.add_argument("--dry-run", action="store_true",
                       help="print the files and the command, start nothing")
     view.set_defaults(run=run_view)
@@ -41,6 +44,8 @@ def add_view_parsers(commands) -> None:
         "mesa-vulkan-drivers) on the same files as `kviz view` and saves a PNG.")
     screenshot.add_argument("path", type=Path, metavar="PATH")
     screenshot.add_argument("--out", type=Path, required=True, metavar="PNG")
+    screenshot.add_argument("--blueprint", metavar="NAME",
+                            help="lay the viewer out with NAME.rbl from beside the files")
     screenshot.add_argument("--size", default="1600x1000", metavar="WxH",
                             help="window size in points (default 1600x1000)")
     screenshot.set_defaults(run=run_screenshot)
@@ -70,6 +75,18 @@ def files_to_view(path: Path) -> list[Path]:
     return files
 
 
+def with_blueprint(files: list[Path], name: str | None) -> list[Path]:
+    """The files, and NAME.rbl found beside any of them (an error if none has it)."""
+    if not name:
+        return files
+    for folder in dict.fromkeys(f.parent for f in files):
+        candidate = folder / f"{name}.rbl"
+        if candidate.is_file():
+            return [*files, candidate]
+    raise file_error(files[0].parent, f"no {name}.rbl beside the files (known: gait, "
+                     "calibration, study; written with analysis.rrd, calibration.rrd, study.rrd)")
+
+
 def rerun_binary() -> Path:
     """The viewer binary inside the rerun-sdk package (the `rerun` script wraps it)."""
     import rerun_cli
@@ -81,7 +98,7 @@ def rerun_binary() -> Path:
 
 
 def run_view(args) -> int:
-    files = files_to_view(args.path)
+    files = with_blueprint(files_to_view(args.path), args.blueprint)
     command = [str(rerun_binary()), *map(str, files)]
     if args.web:
         command[1:1] = ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port",
@@ -98,7 +115,7 @@ def run_view(args) -> int:
 
 
 def run_screenshot(args) -> int:
-    files = files_to_view(args.path)
+    files = with_blueprint(files_to_view(args.path), args.blueprint)
     out = args.out.resolve()
     if not out.parent.is_dir():
         raise file_error(out, "its folder does not exist")

@@ -129,7 +129,8 @@ def test_demo_simulates_calibrates_analyses_and_compares_once(tmp_path):
     walk = session / "S01-walk01"
     for path in (session / "calibration" / "calibration.toml",
                  session / "calibration" / "calibration.rrd",
-                 walk / "analysis.rrd", walk / "steps.csv"):
+                 session / "calibration" / "calibration.rbl",
+                 walk / "analysis.rrd", walk / "steps.csv", walk / "gait.rbl"):
         assert path.is_file(), path
     # the steps written, with the calibrated rig, against the simulator's true steps
     matching = match_steps(timed_steps(read_steps_csv(walk / "steps.csv")),
@@ -161,6 +162,10 @@ def test_view_and_screenshot_pick_the_files_of_a_recording_or_session(tmp_path):
     assert [p.name for p in files_to_view(session)] == ["calibration.rrd"]
     dry = run("view", walk, "--dry-run")
     assert dry.returncode == 0 and "analysis.rrd" in dry.stdout
+    expect_bad_input(run("view", walk, "--blueprint", "gait", "--dry-run"), "no gait.rbl")
+    (walk / "gait.rbl").write_bytes(b"")
+    with_gait = run("view", walk, "--blueprint", "gait", "--dry-run")
+    assert with_gait.returncode == 0 and "gait.rbl" in with_gait.stdout
     expect_bad_input(run("view", tmp_path / "nowhere"), "no such file or folder")
     expect_bad_input(run("screenshot", tmp_path, "--out", tmp_path / "x.png"),
                      "no .rrd files to view here")

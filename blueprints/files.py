@@ -1,0 +1,22 @@
+"""Blueprints saved beside the `.rrd` they lay out, as `<name>.rbl` (Rerun's blueprint file):
+opening it with the data (`kviz view PATH --blueprint NAME`) restores the layout even where
+another file's default blueprint would win."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import rerun.blueprint as rrb
+
+from kviz.layout import APPLICATION_ID
+
+BLUEPRINT_SUFFIX = ".rbl"
+
+
+def save_blueprint(blueprint: rrb.Blueprint, folder: Path, name: str) -> Path:
+    """<folder>/<name>.rbl, written aside and renamed into place."""
+    path = Path(folder) / f"{name}{BLUEPRINT_SUFFIX}"
+    temporary = path.with_name(f".{path.name}.tmp")
+    blueprint.save(APPLICATION_ID, temporary)
+    temporary.replace(path)
+    return path
