@@ -11,6 +11,7 @@ import rerun.blueprint as rrb
 from kviz.layout import APPLICATION_ID
 
 BLUEPRINT_SUFFIX = ".rbl"
+CAPTURE_BLUEPRINT = "capture"  # a recording's, written with its manifest
 
 
 def save_blueprint(blueprint: rrb.Blueprint, folder: Path, name: str) -> Path:

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from blueprints.capture import capture_blueprint
+from blueprints.files import CAPTURE_BLUEPRINT, save_blueprint
 from capture.gist import GistWalk, is_walk_folder, read_walk
 from kviz.errors import file_error
 from kviz.manifest import (
@@ -66,6 +68,7 @@ def import_walk(folder: Path, recording_dir: Path) -> Manifest:
             )
         manifest = _manifest(walk, recording_dir.name, recording_id, entries)
         write_manifest(staging, manifest)
+        save_blueprint(capture_blueprint(list(entries)), staging, CAPTURE_BLUEPRINT)
     return manifest
 
 

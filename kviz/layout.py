@@ -170,20 +170,23 @@ def gait_step_parameter(parameter: str, side: str) -> str:
     return f"{GAIT_STEPS}/{parameter}/{side}"
 
 
+SYNC = "sync"  # clock synchronization: offsets and round trips per client
+
+
 def sync_offset(sensor_id: str) -> str:
     sensor_number(sensor_id)
-    return f"sync/offset/{sensor_id}"
+    return f"{SYNC}/offset/{sensor_id}"
 
 
 def sync_residual_offset(sensor_id: str) -> str:
     """A sensor's clock offset as estimated from the skeletons themselves (analysis)."""
     sensor_number(sensor_id)
-    return f"sync/residual_offset/{sensor_id}"
+    return f"{SYNC}/residual_offset/{sensor_id}"
 
 
 def sync_rtt(sensor_id: str) -> str:
     sensor_number(sensor_id)
-    return f"sync/rtt/{sensor_id}"
+    return f"{SYNC}/rtt/{sensor_id}"
 
 
 # --- Skeleton drawing ------------------------------------------------------------------------

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from blueprints.capture import capture_blueprint
+from blueprints.files import CAPTURE_BLUEPRINT, save_blueprint
 from capture.sim.body import walk_body
 from capture.sim.clocks import ClientClock, frame_times
 from capture.sim.color_render import ColorCamera
@@ -160,6 +162,7 @@ def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int
         sensors=entries, created_utc=utc_now_iso(), clock=SIM_CLOCK, subject=subject.id,
         source=f"kviz sim, seed {scenario.seed}",
         notes=("Simulated: the truth of this walk is in ../truth/" + name + "/.",)))
+    save_blueprint(capture_blueprint(list(poses)), folder, CAPTURE_BLUEPRINT)
     true_step_rows = write_recording_truth(staging, name, recording_id, body, t0_server_s,
                                            clocks, rng_for(scenario, name, "reference"), poses)
     return folder, true_step_rows

@@ -64,6 +64,9 @@ def files_to_view(path: Path) -> list[Path]:
     truth = path.parent / "truth" / path.name / "truth.rrd"
     if files and truth.is_file():
         files.append(truth)
+    capture = path / "capture.rbl"
+    if files and files[0].name != "analysis.rrd" and capture.is_file():
+        files.append(capture)  # not analysed yet: lay out what the sensors delivered
     calibration = path / CALIBRATION_DIR / "calibration.rrd"
     if not files and calibration.is_file():
         files = [calibration]

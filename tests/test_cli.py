@@ -169,3 +169,8 @@ def test_view_and_screenshot_pick_the_files_of_a_recording_or_session(tmp_path):
     expect_bad_input(run("view", tmp_path / "nowhere"), "no such file or folder")
     expect_bad_input(run("screenshot", tmp_path, "--out", tmp_path / "x.png"),
                      "no .rrd files to view here")
+    # a recording not analysed yet opens with the capture layout written at capture
+    (walk / "analysis.rrd").unlink()
+    (walk / "capture.rbl").write_bytes(b"")
+    assert [p.name for p in files_to_view(walk)] == ["K1.rrd", "K2.rrd", "truth.rrd",
+                                                      "capture.rbl"]

@@ -40,6 +40,7 @@ def test_every_walk_imports_faithfully(gist_root, tmp_path):
     for (recording_dir, manifest), walk in zip(imported, walks, strict=True):
         assert manifest.state is RecordingState.COMPLETE and manifest.frame is Frame.WORLD
         verify_files(recording_dir, read_manifest(recording_dir))
+        assert (recording_dir / "capture.rbl").stat().st_size > 0  # the capture layout
         sources = sorted(walk.glob("*_SkeletonData*.csv"))
         assert manifest.sensor_ids() == [f"K{p.stem[-1]}" for p in sources]
         for source in sources:
