@@ -13,7 +13,7 @@ import rerun as rr
 
 from gait.pipeline import GaitAnalysis
 from kviz import layout
-from kviz.sensor_writer import skeleton_annotation_context
+from kviz.sensor_writer import skeleton_annotation_context, transform3d
 from kviz.vocabulary import N_JOINTS, Joint, Side
 
 LEFT_RGB = (220, 50, 50)
@@ -47,7 +47,7 @@ def _log_sensor_poses(rec: rr.RecordingStream, analysis: GaitAnalysis) -> None:
     # The transform that puts each sensor file's skeletons (in its camera frame) into the world.
     for sensor_id, matrix in zip(analysis.sensor_ids, analysis.world_from_sensor, strict=True):
         rec.log(layout.sensor(sensor_id),
-                rr.Transform3D(translation=matrix[:3, 3], mat3x3=matrix[:3, :3]), static=True)
+                transform3d(matrix), static=True)
 
 
 def _time_columns(times_s: np.ndarray, frames: np.ndarray) -> list[rr.TimeColumn]:

@@ -24,7 +24,7 @@ import rerun as rr
 from calib import rigid
 from calib.rig_calibration import STAGES, RigCalibration
 from kviz import layout
-from kviz.sensor_writer import JPEG_QUALITY, _pinhole, sensor_color_rgb
+from kviz.sensor_writer import JPEG_QUALITY, pinhole, sensor_color_rgb, transform3d
 
 MARKER_RGB = (255, 200, 0)
 REJECTED_RGB = (255, 60, 60)
@@ -56,16 +56,12 @@ def write_calibration_rrd(path: Path, session, summary_markdown: str, blueprint=
     rec.disconnect()
 
 
-def _transform(matrix: np.ndarray) -> rr.Transform3D:
-    return rr.Transform3D(translation=matrix[:3, 3], mat3x3=matrix[:3, :3])
-
-
 def _log_cameras(rec, session, sensor_id: str) -> None:
     cameras = session.result.cameras_[sensor_id]
-    rec.log(layout.sensor_depth(sensor_id), _pinhole(cameras.depth), static=True)
+    rec.log(layout.sensor_depth(sensor_id), pinhole(cameras.depth), static=True)
     color = layout.sensor_color(sensor_id)
-    rec.log(color, _transform(cameras.sensor_from_color), static=True)
-    rec.log(color, _pinhole(cameras.color), static=True)
+    rec.log(color, transform3d(cameras.sensor_from_color), static=True)
+    rec.log(color, pinhole(cameras.color), static=True)
     encoded, jpeg = cv2.imencode(".jpg", session.first_color_frames[sensor_id],
                                  [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
     if not encoded:
@@ -131,14 +127,14 @@ def _log_stages(rec, result: RigCalibration) -> None:
     for step, stage in enumerate(STAGES):
         rec.set_time(layout.CALIB_STEP, sequence=step)
         for sensor_id, pose in result.stages_[stage].items():
-            rec.log(layout.sensor(sensor_id), _transform(pose))
+            rec.log(layout.sensor(sensor_id), transform3d(pose))
             if step > 0:
                 before = result.stages_[STAGES[step - 1]][sensor_id]
                 moved_m, turned_deg = rigid.pose_difference(pose, before)
                 rec.log(layout.calib_sensor_change(sensor_id),
                         rr.Scalars([moved_m * 1000.0, turned_deg]))
         for marker_id, pose in marker_poses[stage].items():
-            rec.log(layout.marker(marker_id), _transform(pose))
+            rec.log(layout.marker(marker_id), transform3d(pose))
         for observation in result.observations_:
             rec.log(layout.calib_edge_residual(observation.sensor_id, observation.marker_id),
                     rr.Scalars(1000.0 * _edge_rmse_m(result, observation, stage)))

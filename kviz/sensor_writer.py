@@ -234,7 +234,7 @@ class SensorRrdWriter:
     def _log_depth_camera_once(self) -> None:
         if "depth" not in self._cameras_logged:
             self._rec.log(
-                layout.sensor_depth(self.sensor_id), _pinhole(self._depth_intrinsics), static=True
+                layout.sensor_depth(self.sensor_id), pinhole(self._depth_intrinsics), static=True
             )
             # Body-index pixels are body numbers, not sensor classes: their own context.
             self._rec.log(
@@ -247,11 +247,18 @@ class SensorRrdWriter:
         if "color" not in self._cameras_logged:
             entity = layout.sensor_color(self.sensor_id)
             self._rec.log(entity, rr.Transform3D(translation=self._color_offset_m), static=True)
-            self._rec.log(entity, _pinhole(self._color_intrinsics), static=True)
+            self._rec.log(entity, pinhole(self._color_intrinsics), static=True)
             self._cameras_logged.add("color")
 
 
-def _pinhole(intr: CameraIntrinsics) -> rr.Pinhole:
+def transform3d(target_from_source: np.ndarray) -> rr.Transform3D:
+    """A 4x4 rigid transform as Rerun's Transform3D (of the child entity in its parent)."""
+    return rr.Transform3D(translation=target_from_source[:3, 3],
+                          mat3x3=target_from_source[:3, :3])
+
+
+def pinhole(intr: CameraIntrinsics) -> rr.Pinhole:
+    """A Kinect camera (LUF camera space) as Rerun's Pinhole."""
     return rr.Pinhole(
         image_from_camera=intr.matrix(),
         resolution=[intr.width_px, intr.height_px],

@@ -26,7 +26,7 @@ from capture.sim.scene import world_from_marker
 from capture.sim.truth import true_steps, write_reference_c3d
 from kviz import layout
 from kviz.calibration_file import toml_matrix, toml_value
-from kviz.sensor_writer import skeleton_annotation_context
+from kviz.sensor_writer import skeleton_annotation_context, transform3d
 from kviz.steps_csv import step_rows, write_steps_csv
 from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS
 
@@ -78,7 +78,7 @@ def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody
     rec.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(layout.WORLD, skeleton_annotation_context(), static=True)
     for sensor_id, pose in poses.items():  # the rig as it truly stands
-        transform = rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3])
+        transform = transform3d(pose)
         # Also where the sensor files' skeletons hang, so that opening a walk with its truth
         # shows the six skeletons in the world before any calibration exists.
         rec.log(layout.sensor(sensor_id), transform, static=True)
