@@ -19,6 +19,7 @@ from gait.pipeline import (
 from gait.steps import Step
 from kviz.analysis_log import write_analysis_rrd
 from kviz.errors import KvizError, file_error
+from kviz.json_values import finite_or_none
 from kviz.recording import Recording
 from kviz.steps_csv import step_records, step_rows, write_steps_csv
 
@@ -46,7 +47,7 @@ class AnalysisReport:
             "fusion": str(self.analysis.options.fusion),
             "sensors": list(self.analysis.used),
             "sides": self.analysis.sides,
-            "walking_speed_m_s": _finite_or_none(gait.walking_speed_m_s_),
+            "walking_speed_m_s": finite_or_none(gait.walking_speed_m_s_),
             "n_crossings": len(gait.crossings_),
             "residual_offsets": offsets_json(self.analysis),
             "steps": step_records(self.steps, self.recording.name,
@@ -108,11 +109,11 @@ def offsets_json(analysis: GaitAnalysis) -> dict | None:
     offsets = analysis.offsets
     return {
         "convention": "t_sensor = t_common + offset_s; pair offset_s = t_b - t_a",
-        "sensors": {s: _finite_or_none(offsets.offset_s(s)) for s in analysis.sensor_ids},
+        "sensors": {s: finite_or_none(offsets.offset_s(s)) for s in analysis.sensor_ids},
         "groups": {s: int(g) for s, g in zip(analysis.sensor_ids, offsets.groups_, strict=True)},
         "pairs": [
-            {"a": p.sensor_a, "b": p.sensor_b, "offset_s": _finite_or_none(p.offset_s),
-             "overlap_s": p.overlap_s, "correlation": _finite_or_none(p.correlation),
+            {"a": p.sensor_a, "b": p.sensor_b, "offset_s": finite_or_none(p.offset_s),
+             "overlap_s": p.overlap_s, "correlation": finite_or_none(p.correlation),
              "refused": p.reason or None}
             for p in offsets.pairs_ if p.estimated or p.overlap_s > 0
         ],
@@ -154,5 +155,3 @@ def _fmt(value: float, digits: int) -> str:
     return "" if not math.isfinite(value) else f"{value:.{digits}f}"
 
 
-def _finite_or_none(value: float) -> float | None:
-    return value if math.isfinite(value) else None

@@ -29,6 +29,7 @@ from kviz.calibration_file import (
     write_calibration,
 )
 from kviz.errors import KvizError, file_error
+from kviz.json_values import finite_or_none
 from kviz.sensor_reader import SensorRrd
 from kviz.store import CALIBRATION_DIR, TARGET_NAME
 from kviz.toml_file import read_toml
@@ -147,15 +148,11 @@ def sensor_figures(session: SessionCalibration) -> dict[str, dict]:
             "path": list(result.chained_[sensor_id].path),
             "markers_seen": sorted(int(m[1:]) for m in result.graph_.neighbors(sensor_id)),
             "marker_rmse_m": float(np.sqrt(np.mean(np.square(edges)))),
-            "icp_rmse_m": _finite_or_none(icp.icp_rmse_m),
+            "icp_rmse_m": finite_or_none(float(icp.icp_rmse_m)),
             "icp_accepted": bool(icp.accepted),
             "icp_note": icp.reason,
         }
     return figures
-
-
-def _finite_or_none(value: float):
-    return float(value) if np.isfinite(value) else None
 
 
 def world_description(target: TargetSpec) -> str:

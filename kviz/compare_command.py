@@ -31,6 +31,7 @@ from gait.step_matching import (
     timed_steps,
 )
 from kviz.errors import KvizError, file_error
+from kviz.json_values import json_safe
 from kviz.steps_csv import read_steps_csv
 
 if TYPE_CHECKING:
@@ -163,15 +164,7 @@ def _json(table: dict[str, dict[Level, Agreement]], matching: StepMatching, args
 
 
 def _agreement_json(agreement: Agreement) -> dict:
-    return {key: ([_json_number(v) for v in value] if isinstance(value, tuple)
-                  else _json_number(value))
-            for key, value in asdict(agreement).items()}
-
-
-def _json_number(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+    return json_safe(asdict(agreement))
 
 
 def _matching_json(matching: StepMatching, args) -> dict:

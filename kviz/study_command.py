@@ -63,9 +63,9 @@ def run_study_command(args) -> int:
                            window_s=args.window_s, advance=advance)
     written = write_report(result, args.report or args.study / REPORT_DIR)
     if args.json:
-        from kviz.study_report import _json_safe
+        from kviz.json_values import json_safe
 
-        print(json.dumps(_json_safe({"figures": figure_rows(result),
+        print(json.dumps(json_safe({"figures": figure_rows(result),
                                      "written": [str(p) for p in written]}), indent=1))
         return 0
     print(report_markdown(result))

@@ -18,6 +18,7 @@ from pathlib import Path
 from gait.agreement import Agreement
 from gait.step_matching import Level, level_values
 from kviz.files import write_text_atomically
+from kviz.json_values import json_safe
 from kviz.paper_tables import TABLE_1, TABLE_2, TABLE_3, PublishedRow, paper_units
 from kviz.study import StudyResult, VariantResult
 
@@ -128,7 +129,7 @@ def write_report(result: StudyResult, out_dir: Path) -> list[Path]:
     for name, text in (("tables.md", tables_markdown(result)),
                        ("report.md", report_markdown(result)),
                        ("tables.csv", tables_csv(result)),
-                       ("tables.json", json.dumps(_json_safe(figure_rows(result)), indent=1))):
+                       ("tables.json", json.dumps(json_safe(figure_rows(result)), indent=1))):
         write_text_atomically(out_dir / name, text)
         written.append(out_dir / name)
     plots = []
@@ -209,16 +210,6 @@ def bland_altman_plots(variant_result: VariantResult, folder: Path) -> list[Path
             plt.close(figure)
             written.append(path)
     return written
-
-
-def _json_safe(value):
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    return value
 
 
 def _f(value, digits: int) -> str:
