@@ -2,7 +2,6 @@
 bones in each sensor's colour. Needs Debian's mesa-vulkan-drivers (installed by the setup)."""
 
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -10,15 +9,7 @@ import pytest
 from PIL import Image
 
 from kviz.sensor_writer import sensor_color_rgb
-
-
-def rerun_binary() -> Path:
-    """The viewer binary the rerun-sdk wheel ships (the `rerun` script on PATH wraps it)."""
-    found = sorted(Path(sys.executable).parents[1].glob(
-        "lib/python3*/site-packages/rerun_cli/rerun"))
-    if not found:
-        raise FileNotFoundError("no rerun_cli/rerun binary in this environment")
-    return found[0]
+from kviz.view_command import rerun_binary
 
 
 def screenshot(files, out: Path) -> np.ndarray:
