@@ -19,7 +19,12 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calib import rigid
-from calib.marker_poses import MarkerObservation, marker_node
+from calib.marker_poses import (
+    MarkerObservation,
+    corner_residuals_m,
+    corner_rmse_m,
+    marker_node,
+)
 
 HUBER_SCALE = 3.0  # in units of sigma
 
@@ -53,7 +58,7 @@ def refine_jointly(observations: list[MarkerObservation],
     solution = least_squares(residuals, start, loss="huber", f_scale=HUBER_SCALE,
                              x_scale="jac", method="trf")
     refined = poses(solution.x)
-    edge_rmse = {o.node_ids: float(np.sqrt((_corner_residuals(o, refined)**2).sum(axis=1).mean()))
+    edge_rmse = {o.node_ids: corner_rmse_m(o, refined[o.sensor_id], refined[o.node_ids[1]])
                  for o in observations}
     return JointRefinement(refined, edge_rmse, float(np.sum(residuals(start)**2)),
                            float(np.sum(residuals(solution.x)**2)))
@@ -61,5 +66,4 @@ def refine_jointly(observations: list[MarkerObservation],
 
 def _corner_residuals(observation: MarkerObservation, pose: dict[str, np.ndarray]) -> np.ndarray:
     sensor, marker = observation.node_ids
-    return (rigid.apply(pose[sensor], observation.corners_sensor_m)
-            - rigid.apply(pose[marker], observation.model_corners_m))
+    return corner_residuals_m(observation, pose[sensor], pose[marker])

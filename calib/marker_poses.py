@@ -69,6 +69,20 @@ def observe_marker(sensor_id: str, marker_id: int, lifted: LiftedCorners,
     )
 
 
+def corner_residuals_m(observation: MarkerObservation, frame_from_sensor: np.ndarray,
+                       frame_from_marker: np.ndarray) -> np.ndarray:
+    """(n, 3): where the sensor puts the lifted corners minus where the marker's pose puts its
+    model corners, both in one frame."""
+    return (rigid.apply(frame_from_sensor, observation.corners_sensor_m)
+            - rigid.apply(frame_from_marker, observation.model_corners_m))
+
+
+def corner_rmse_m(observation: MarkerObservation, frame_from_sensor: np.ndarray,
+                  frame_from_marker: np.ndarray) -> float:
+    residual = corner_residuals_m(observation, frame_from_sensor, frame_from_marker)
+    return float(np.sqrt((residual**2).sum(axis=1).mean()))
+
+
 def observation_problem(observation: MarkerObservation, size_m: float) -> str | None:
     """Why an observation cannot be trusted, in one line, or None."""
     if abs(observation.measured_size_m / size_m - 1.0) > SIZE_TOLERANCE:

@@ -22,6 +22,7 @@ import numpy as np
 import rerun as rr
 
 from calib import rigid
+from calib.marker_poses import corner_rmse_m, marker_node
 from calib.rig_calibration import STAGES, RigCalibration
 from kviz import layout
 from kviz.sensor_writer import JPEG_QUALITY, pinhole, sensor_color_rgb, transform3d
@@ -120,8 +121,8 @@ def _log_stages(rec, result: RigCalibration) -> None:
     """Sensor and marker poses, edge residuals and per-sensor changes at each stage."""
     world_from_origin = result.world_from_origin_
     marker_poses = {
-        "path": {int(n[1:]): world_from_origin @ p.origin_from_node
-                 for n, p in result.chained_.items() if n.startswith("M")},
+        "path": {m: world_from_origin @ result.chained_[marker_node(m)].origin_from_node
+                 for m in result.world_from_marker_},
         "joint": result.world_from_marker_, "icp": result.world_from_marker_,
     }
     for step, stage in enumerate(STAGES):
@@ -137,18 +138,9 @@ def _log_stages(rec, result: RigCalibration) -> None:
             rec.log(layout.marker(marker_id), transform3d(pose))
         for observation in result.observations_:
             rec.log(layout.calib_edge_residual(observation.sensor_id, observation.marker_id),
-                    rr.Scalars(1000.0 * _edge_rmse_m(result, observation, stage)))
-
-
-def _edge_rmse_m(result: RigCalibration, observation, stage: str) -> float:
-    """The observation's corner RMS (mm) against the poses of a stage, in the world."""
-    pose = result.stages_[stage][observation.sensor_id]
-    marker_pose = (result.world_from_origin_ @ result.chained_[f"M{observation.marker_id}"]
-                   .origin_from_node if stage == "path"
-                   else result.world_from_marker_[observation.marker_id])
-    residual = (rigid.apply(pose, observation.corners_sensor_m)
-                - rigid.apply(marker_pose, observation.model_corners_m))
-    return float(np.sqrt((residual**2).sum(axis=1).mean()))
+                    rr.Scalars(1000.0 * corner_rmse_m(
+                        observation, result.stages_[stage][observation.sensor_id],
+                        marker_poses[stage][observation.marker_id])))
 
 
 def _log_graph(rec, result: RigCalibration) -> None:
@@ -159,7 +151,7 @@ def _log_graph(rec, result: RigCalibration) -> None:
         positions.append(_graph_xy(result.world_from_sensor_[sensor_id]))
         colors.append(sensor_color_rgb(sensor_id))
     for marker_id, pose in result.world_from_marker_.items():
-        nodes.append(f"M{marker_id}")
+        nodes.append(marker_node(marker_id))
         labels.append(f"marker {marker_id}")
         positions.append(_graph_xy(pose))
         colors.append(MARKER_RGB)
