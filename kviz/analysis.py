@@ -18,7 +18,8 @@ from gait.pipeline import (
 )
 from gait.steps import Step
 from kviz.analysis_log import write_analysis_rrd
-from kviz.errors import KvizError, file_error
+from kviz.errors import KvizError
+from kviz.files import refuse_to_overwrite
 from kviz.json_values import finite_or_none
 from kviz.recording import Recording
 from kviz.steps_csv import step_records, step_rows, write_steps_csv
@@ -75,9 +76,7 @@ def write_outputs(report: AnalysisReport, *, replace: bool = False) -> tuple[Pat
     recording = report.recording
     rrd_path = recording.path / ANALYSIS_NAME
     csv_path = recording.path / STEPS_NAME
-    for path in (rrd_path, csv_path):
-        if path.exists() and not replace:
-            raise file_error(path, "exists already; nothing was overwritten (use --force)")
+    refuse_to_overwrite(rrd_path, csv_path, replace=replace)
     # Both are written aside first and put in place together: a failure leaves the old pair.
     temporary_rrd = rrd_path.with_name(f".{ANALYSIS_NAME}.tmp")
     temporary_csv = csv_path.with_name(f".{STEPS_NAME}.new")

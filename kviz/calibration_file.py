@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from kviz.errors import file_error
-from kviz.files import write_text_atomically
+from kviz.files import refuse_to_overwrite, write_text_atomically
 from kviz.store import CALIBRATION_DIR
 from kviz.toml_file import read_toml
 from kviz.vocabulary import is_sensor_id
@@ -135,8 +135,7 @@ def toml_matrix(matrix: np.ndarray) -> str:
 
 def write_calibration(path: Path, calibration: Calibration, *, replace: bool = False) -> Path:
     path = Path(path)
-    if path.exists() and not replace:
-        raise file_error(path, "exists already; nothing was overwritten")
+    refuse_to_overwrite(path, replace=replace, force_flag=False)
     path.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomically(path, calibration_toml(calibration))
     return path

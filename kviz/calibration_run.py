@@ -29,6 +29,7 @@ from kviz.calibration_file import (
     write_calibration,
 )
 from kviz.errors import KvizError, file_error
+from kviz.files import refuse_to_overwrite
 from kviz.json_values import finite_or_none
 from kviz.sensor_reader import SensorRrd
 from kviz.store import CALIBRATION_DIR, TARGET_NAME
@@ -187,9 +188,7 @@ def write_outputs(session: SessionCalibration, *, replace: bool = False) -> tupl
     folder = session.session_dir / CALIBRATION_DIR
     toml_path = calibration_path(session.session_dir)
     rrd_path = folder / CALIBRATION_RRD_NAME
-    for path in (toml_path, rrd_path):
-        if path.exists() and not replace:
-            raise file_error(path, "exists already; nothing was overwritten (use --force)")
+    refuse_to_overwrite(toml_path, rrd_path, replace=replace)
     temporary_rrd = rrd_path.with_name(f".{CALIBRATION_RRD_NAME}.tmp")
     temporary_toml = toml_path.with_name(f".{toml_path.name}.new")
     blueprint = calibration_blueprint(session.result.sensor_ids_)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from kviz.errors import file_error
+
 
 def write_text_atomically(path: Path, text: str) -> Path:
     """Write beside the file, then rename over it: a reader never sees half a file."""
@@ -13,3 +15,14 @@ def write_text_atomically(path: Path, text: str) -> Path:
     temporary.write_text(text)
     os.replace(temporary, path)
     return path
+
+
+def refuse_to_overwrite(*paths: Path, replace: bool = False, force_flag: bool = True) -> None:
+    """The one-line error for the first of the paths that exists (unless replace): nothing
+    recorded or derived is overwritten silently. force_flag: the command has --force."""
+    if replace:
+        return
+    for path in paths:
+        if Path(path).exists():
+            hint = " (use --force)" if force_flag else ""
+            raise file_error(path, f"exists already; nothing was overwritten{hint}")

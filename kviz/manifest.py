@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kviz.errors import KvizError, file_error
-from kviz.files import write_text_atomically
+from kviz.files import refuse_to_overwrite, write_text_atomically
 from kviz.vocabulary import is_sensor_id, sorted_sensor_ids
 
 MANIFEST_NAME = "manifest.json"
@@ -106,8 +106,7 @@ def manifest_to_json(manifest: Manifest) -> str:
 def write_manifest(recording_dir: Path, manifest: Manifest, *, replace: bool = False) -> Path:
     """Write manifest.json atomically. An existing manifest is replaced only when asked to."""
     path = Path(recording_dir) / MANIFEST_NAME
-    if path.exists() and not replace:
-        raise file_error(path, "exists already; nothing was overwritten")
+    refuse_to_overwrite(path, replace=replace, force_flag=False)
     write_text_atomically(path, manifest_to_json(manifest))
     return path
 

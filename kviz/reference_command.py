@@ -10,6 +10,7 @@ from pathlib import Path
 
 from gait.mocap import MarkerLabels
 from kviz.errors import file_error
+from kviz.files import refuse_to_overwrite
 
 # (option, MarkerLabels field, what it names); the defaults shown come from MarkerLabels.
 _LABEL_OPTIONS = (
@@ -59,8 +60,8 @@ def run_reference(args) -> int:
     from gait.reference import AnklePoint, ReferenceOptions, ankle_points, extract_from_ankles
     from kviz.steps_csv import step_records, step_rows, write_steps_csv
 
-    if args.out is not None and args.out.exists() and not args.force:
-        raise file_error(args.out, "exists already; nothing was overwritten (use --force)")
+    if args.out is not None:
+        refuse_to_overwrite(args.out, replace=args.force)
     if args.out is not None and not args.out.parent.is_dir():
         raise file_error(args.out, "its folder does not exist")
     trial = read_mocap(args.mocap_file)

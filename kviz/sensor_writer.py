@@ -15,7 +15,8 @@ import numpy as np
 import rerun as rr
 
 from kviz import layout
-from kviz.errors import KvizError, file_error
+from kviz.errors import KvizError
+from kviz.files import refuse_to_overwrite
 from kviz.vocabulary import (
     BODY_INDEX_NONE,
     BONES,
@@ -128,8 +129,7 @@ class SensorRrdWriter:
         color_offset_from_depth_m: tuple[float, float, float] = COLOR_OFFSET_FROM_DEPTH_M,
     ):
         self.path = Path(path)
-        if self.path.exists():
-            raise file_error(self.path, "exists already; nothing was overwritten")
+        refuse_to_overwrite(self.path, force_flag=False)
         sensor_number(sensor_id)
         self.sensor_id = sensor_id
         self._depth_intrinsics = depth_intrinsics

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from gait.steps import Step
 from kviz.errors import KvizError, file_error
-from kviz.files import write_text_atomically
+from kviz.files import refuse_to_overwrite, write_text_atomically
 from kviz.vocabulary import STEP_COLUMNS, Side
 
 _FLOAT_COLUMNS = ("t_s", "step_length_m", "step_width_m", "step_time_s", "stride_length_m")
@@ -30,8 +30,7 @@ def step_rows(steps: list[Step], recording: str = "", subject: str = "") -> list
 
 def write_steps_csv(path: Path, rows: list[dict], *, replace: bool = False) -> Path:
     path = Path(path)
-    if path.exists() and not replace:
-        raise file_error(path, "exists already; nothing was overwritten (use --force)")
+    refuse_to_overwrite(path, replace=replace)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=STEP_COLUMNS, lineterminator="\n")
     writer.writeheader()

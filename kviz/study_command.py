@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from kviz.errors import file_error
+from kviz.files import refuse_to_overwrite
 from kviz.progress import progress_bar
 
 REPORT_DIR = "study"
@@ -78,8 +79,7 @@ def run_sim_study_command(args) -> int:
     from kviz.calibration_run import calibrate_session, read_target, write_outputs
     from kviz.sim_session import simulate
 
-    if args.out.exists():
-        raise file_error(args.out, "exists already; nothing was overwritten")
+    refuse_to_overwrite(args.out, force_flag=False)
     scenario = scenario_from_dict({
         "seed": args.seed, "n_subjects": args.subjects, "rig": {"preset": "avenue"},
         "recordings": {"trials_per_subject": args.walks, "depth_in_recordings": False},
