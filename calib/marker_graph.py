@@ -82,10 +82,6 @@ def edge_transform(graph: nx.Graph, from_node: str, to_node: str) -> np.ndarray:
     return rigid.invert(observation.sensor_from_marker)
 
 
-def path_edges(path: tuple[str, ...]) -> set[frozenset[str]]:
-    return {frozenset(pair) for pair in itertools.pairwise(path)}
-
-
 def _sorted_nodes(nodes) -> list[str]:
     sensors = sorted_sensor_ids(n for n in nodes if n.startswith("K"))
     markers = sorted((n for n in nodes if n.startswith("M")), key=lambda n: int(n[1:]))

@@ -43,7 +43,7 @@ def write_calibration_rrd(path: Path, session, summary_markdown: str, blueprint=
     for sensor_id in result.sensor_ids_:
         _log_cameras(rec, session, sensor_id)
         _log_detections(rec, result, sensor_id)
-        _log_cloud(rec, session.clouds_sensor_m[sensor_id], sensor_id)
+        _log_cloud(rec, result.clouds_sensor_m_[sensor_id], sensor_id)
     _log_lifted_corners(rec, result)
     _log_marker_outlines(rec, result)
     _log_stages(rec, result)

@@ -45,9 +45,7 @@ class SessionCalibration:
     session_dir: Path
     target: TargetSpec
     result: RigCalibration
-    capture_files: dict[str, Path]
     first_color_frames: dict[str, np.ndarray]  # one BGR frame per sensor, for the viewer
-    clouds_sensor_m: dict[str, np.ndarray]  # what ICP registered, for the viewer
 
 
 def capture_files(session_dir: Path) -> dict[str, Path]:
@@ -95,25 +93,25 @@ def calibrate_session(session_dir: Path, target: TargetSpec,
     """Reads each capture once and detects its markers, then calibrates the rig."""
     session_dir = Path(session_dir)
     calibration = RigCalibration(target)
-    captures, first_frames = read_captures(session_dir, calibration, advance)
+    files = capture_files(session_dir)
+    captures, first_frames = read_captures(files, calibration, advance)
     try:
         calibration.calibrate(captures)
     except CalibrationError as error:
         raise KvizError(f"{session_dir}: calibration failed: {error}") from None
     advance("calibrated")
-    return SessionCalibration(session_dir, target, calibration, capture_files(session_dir),
-                              first_frames, calibration.clouds_sensor_m_)
+    return SessionCalibration(session_dir, target, calibration, first_frames)
 
 
-def read_captures(session_dir: Path, calibration: RigCalibration,
+def read_captures(files: dict[str, Path], calibration: RigCalibration,
                   advance: Callable[[str], None] = lambda _: None
                   ) -> tuple[list[SensorCapture], dict[str, np.ndarray]]:
-    """Every sensor's capture with its markers detected (two sensors at a time: JPEG decoding
-    and OpenCV release the GIL), and its first colour frame."""
+    """Every sensor's capture (files: capture_files(session)) with its markers detected (two
+    sensors at a time: JPEG decoding and OpenCV release the GIL), and its first colour frame."""
     captures, first_frames = [], {}
     with ThreadPoolExecutor(max_workers=READ_THREADS) as pool:
         jobs = [pool.submit(_read_capture, calibration, s, p)
-                for s, p in capture_files(session_dir).items()]
+                for s, p in files.items()]
         for job in jobs:
             capture, first_frame = job.result()
             captures.append(capture)

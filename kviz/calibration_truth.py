@@ -19,12 +19,7 @@ RIG_TRUTH = Path("truth") / "rig.toml"
 def true_rig_in_world(session_dir: Path, origin_marker: int = 1
                       ) -> tuple[dict[str, np.ndarray], dict[int, np.ndarray]]:
     """({sensor: world_from_sensor}, {marker: world_from_marker}) in the calibrated world."""
-    path = Path(session_dir) / RIG_TRUTH
-    truth = read_calibration(path)
-    if origin_marker not in truth.markers:
-        raise file_error(path, f"no [markers.{origin_marker}] table: the origin is unknown")
-    sim_from_origin = truth.markers[origin_marker].world_from_marker
-    origin_from_sim = rigid.invert(sim_from_origin)
+    truth, origin_from_sim = _truth_and_origin(session_dir, origin_marker)
     normal, offset = floor_in_frame(origin_from_sim, np.array([0.0, 0.0, 1.0]), 0.0)
     world_from_sim = floor_world_from_marker(normal, offset) @ origin_from_sim
     sensors = {s: world_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
@@ -36,9 +31,14 @@ def true_rig_in_origin_marker(session_dir: Path, origin_marker: int = 1
                               ) -> dict[str, np.ndarray]:
     """{sensor: origin_from_sensor}: the true rig in the origin marker's frame, the frame every
     calibration stage works in before the floor sets the world."""
+    truth, origin_from_sim = _truth_and_origin(session_dir, origin_marker)
+    return {s: origin_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
+
+
+def _truth_and_origin(session_dir: Path, origin_marker: int):
+    """(truth/rig.toml read, origin_from_sim of its origin marker)."""
     path = Path(session_dir) / RIG_TRUTH
     truth = read_calibration(path)
     if origin_marker not in truth.markers:
         raise file_error(path, f"no [markers.{origin_marker}] table: the origin is unknown")
-    origin_from_sim = rigid.invert(truth.markers[origin_marker].world_from_marker)
-    return {s: origin_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
+    return truth, rigid.invert(truth.markers[origin_marker].world_from_marker)

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gait.step_matching import StepMatching, agreement_by_level, match_steps, timed_steps
+from kviz.calibration_file import calibration_path
 from kviz.errors import file_error
-from kviz.store import CALIBRATION_DIR
 from kviz.toml_file import read_toml
 
 REFERENCE_NAMES = ("reference.c3d", "reference.trc")
@@ -104,7 +104,7 @@ def reference_rows(recording_dir: Path, subject: str) -> list[dict]:
 
 
 def session_calibration(recording_dir: Path) -> Path:
-    path = Path(recording_dir).parent / CALIBRATION_DIR / "calibration.toml"
+    path = calibration_path(Path(recording_dir).parent)
     if not path.is_file():
         raise file_error(path, "missing: calibrate the session first (kviz calibrate)")
     return path

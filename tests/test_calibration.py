@@ -14,7 +14,7 @@ from calib.depth_geometry import project
 from calib.rig_calibration import STAGES, RigCalibration, TargetSpec, pose_errors
 from capture.sim.scenario import scenario_from_dict
 from kviz.calibration_file import calibration_path, read_calibration
-from kviz.calibration_run import calibrate_session, read_captures, read_target
+from kviz.calibration_run import calibrate_session, capture_files, read_captures, read_target
 from kviz.calibration_truth import true_rig_in_origin_marker, true_rig_in_world
 from kviz.cli import main
 from kviz.errors import KvizError
@@ -41,7 +41,7 @@ def calibrated(session):
 
 @pytest.fixture(scope="module")
 def captures(session):
-    return read_captures(session, RigCalibration(read_target(session)))[0]
+    return read_captures(capture_files(session), RigCalibration(read_target(session)))[0]
 
 
 def stage_figures(calibration, in_marker, in_world):
