@@ -108,6 +108,12 @@ TABLE_3 = tuple(_row(*names, *figures) for names, figures in zip(_SPATIAL_ROWS, 
 TABLES = {"one-sided": (TABLE_2,), "two-sided": (TABLE_1, TABLE_3)}
 
 
+def single_step_rpc(table: tuple[PublishedRow, ...], parameter: str) -> tuple[float, float]:
+    """(left, right) RPC of single steps of one parameter, paper units."""
+    by_level = {row.level: row.rpc for row in table if row.parameter == parameter}
+    return by_level["L"], by_level["R"]
+
+
 def paper_units(parameter: str) -> tuple[str, float]:
     """(unit, factor from SI) the paper prints a parameter in."""
     if parameter.endswith("_m"):

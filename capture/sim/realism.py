@@ -48,6 +48,7 @@ from gait.artefacts import jump_artefacts, merged_legs
 from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, SensorSkeletons, analyse
 from gait.time_offsets import estimate_pair_offset
 from gait.walking_frame import WalkingFrame, walking_frame
+from kviz.paper_tables import TABLE_2, TABLE_3, single_step_rpc
 from kviz.vocabulary import Joint, TrackingState
 
 PAIRS = ((0, 1), (2, 3), (4, 5))
@@ -329,10 +330,9 @@ def table(sim: dict[str, float], real: dict[str, float]) -> str:
 # The paper's Bland-Altman RPC (cm, 1.96 SD) of single steps: Table 3 (two-sided, "all") and
 # Table 2 (one-sided, "left").
 PAPER_RPC_CM = {
-    "all": {"step_length_m": (5.97, 6.05), "step_width_m": (4.98, 3.94),
-            "stride_length_m": (4.16, 4.32)},
-    "left": {"step_length_m": (9.34, 13.81), "step_width_m": (7.62, 12.69),
-             "stride_length_m": (13.43, 7.77)},
+    which: {parameter: single_step_rpc(table, parameter)
+            for parameter in ("step_length_m", "step_width_m", "stride_length_m")}
+    for which, table in (("all", TABLE_3), ("left", TABLE_2))
 }
 STEP_MATCH_S = 0.15  # a step and the true step it is compared with: same side, this close
 
