@@ -10,6 +10,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import datafusion
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -18,6 +19,11 @@ from rerun.error_utils import RerunWarning
 
 from kviz.errors import file_error
 from kviz.layout import APPLICATION_ID
+
+# One query context for every reader, made when this module is imported. Made lazily instead,
+# two threads asking for datafusion's global context at once can deadlock (seen: the
+# calibration's two capture readers hung for ten minutes inside SessionContext.global_ctx).
+QUERY_CONTEXT = datafusion.SessionContext.global_ctx()
 
 
 @dataclass(frozen=True)
@@ -41,7 +47,7 @@ class OpenedRrd:
 
         if index not in {c.name for c in self.store.schema().index_columns()}:
             return pa.table({index: pa.array([], type=pa.timestamp("ns"))})
-        view = self.store.reader(index=index, contents=f"/{entity_path}")
+        view = self.store.reader(index=index, contents=f"/{entity_path}", ctx=QUERY_CONTEXT)
         return view.sort(col(index)).to_arrow_table()
 
 
