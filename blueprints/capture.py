@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
+from blueprints.contents import without_images
 from kviz import layout
 
 
 def capture_blueprint(sensor_ids: list[str]) -> rrb.Blueprint:
     world = rrb.Spatial3DView(name="skeletons (sensor frames; in the world once analysed)",
-                              origin=layout.WORLD)
+                              origin=layout.WORLD,
+                              contents=["+ /world/**", *without_images(sensor_ids)])
     depth = [rrb.Spatial2DView(name=f"{s} depth, bodies", origin=layout.sensor_depth(s))
              for s in sensor_ids]
     clocks = rrb.TimeSeriesView(name="clock offsets (s)", origin=layout.SYNC)

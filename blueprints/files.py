@@ -21,3 +21,15 @@ def save_blueprint(blueprint: rrb.Blueprint, folder: Path, name: str) -> Path:
     blueprint.save(APPLICATION_ID, temporary)
     temporary.replace(path)
     return path
+
+
+def view_names(blueprint: rrb.Blueprint) -> list[str]:
+    """The names of every view in a blueprint, depth first (containers are not views)."""
+    names, pending = [], [blueprint.root_container]
+    while pending:
+        part = pending.pop()
+        if hasattr(part, "contents") and not hasattr(part, "origin"):
+            pending.extend(reversed(part.contents))
+        else:
+            names.append(part.name)
+    return names

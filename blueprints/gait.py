@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
+from blueprints.contents import without_images
 from kviz import layout
 
 
@@ -12,7 +13,10 @@ def gait_blueprint(sensor_ids: list[str]) -> rrb.Blueprint:
     world = rrb.Spatial3DView(
         name="world: sensors, fused skeleton, foot placements",
         origin=layout.WORLD,
-        contents=["+ /world/**", *[f"+ /{layout.sensor(s)}/**" for s in sensor_ids]],
+        contents=["+ /world/**", *without_images(sensor_ids)],
+        # Follow the walker: the whole corridor in view leaves the skeletons a few pixels tall.
+        eye_controls=rrb.EyeControls3D(position=(-1.0, -3.5, 2.0), look_target=(0.0, 0.0, 0.9),
+                                       tracking_entity=f"/{layout.FUSED_SKELETON}"),
     )
     ankles = rrb.TimeSeriesView(name="ankles along the walking direction (m)",
                                 origin=layout.GAIT_ANKLES)

@@ -20,11 +20,18 @@ def true_rig_in_world(session_dir: Path, origin_marker: int = 1
                       ) -> tuple[dict[str, np.ndarray], dict[int, np.ndarray]]:
     """({sensor: world_from_sensor}, {marker: world_from_marker}) in the calibrated world."""
     truth, origin_from_sim = _truth_and_origin(session_dir, origin_marker)
-    normal, offset = floor_in_frame(origin_from_sim, np.array([0.0, 0.0, 1.0]), 0.0)
-    world_from_sim = floor_world_from_marker(normal, offset) @ origin_from_sim
+    world_from_sim = calibrated_world_from_sim(rigid.invert(origin_from_sim))
     sensors = {s: world_from_sim @ c.world_from_sensor for s, c in truth.sensors.items()}
     markers = {m: world_from_sim @ c.world_from_marker for m, c in truth.markers.items()}
     return sensors, markers
+
+
+def calibrated_world_from_sim(sim_from_origin_marker: np.ndarray) -> np.ndarray:
+    """world_from_sim: the calibrated world (the floor below the origin marker, X its facing,
+    Z up) from the simulator's, whose floor is z = 0."""
+    origin_from_sim = rigid.invert(sim_from_origin_marker)
+    normal, offset = floor_in_frame(origin_from_sim, np.array([0.0, 0.0, 1.0]), 0.0)
+    return floor_world_from_marker(normal, offset) @ origin_from_sim
 
 
 def true_rig_in_origin_marker(session_dir: Path, origin_marker: int = 1

@@ -61,8 +61,9 @@ def _add_demo(commands) -> None:
         help="the main job: simulate the six-sensor avenue rig, calibrate, analyse, compare",
         description="Simulates a six-sensor avenue session (marker captures, a walk, a VICON-like "
         "reference), calibrates the rig from its markers, analyses the walk, compares its steps "
-        "with the reference and prints where the files are and how to open them. Reuses what "
-        "an earlier run made. --gist instead imports and analyses a real GIST walk.",
+        "with the reference, prints where the files are and how to open them, and opens the "
+        "viewer where a display exists. Reuses what an earlier run made. --gist instead "
+        "imports and analyses a real GIST walk.",
     )
     demo.add_argument("--gist", action="store_true",
                       help="the real-data demo: import a GIST walk and analyse its sensor pairs")
@@ -73,6 +74,8 @@ def _add_demo(commands) -> None:
         "--walk", type=Path, help="with --gist: the GIST walk folder (default: shared data "
         "human1_normal1)"
     )
+    demo.add_argument("--no-viewer", action="store_true",
+                      help="do not open the viewer at the end even where a display exists")
     demo.set_defaults(run=_run_demo)
 
 
@@ -268,7 +271,7 @@ def _run_demo(args) -> int:
         return run_demo(root=args.root, walk=args.walk)
     from kviz.sim_demo import run_sim_demo
 
-    return run_sim_demo(root=args.root)
+    return run_sim_demo(root=args.root, open_viewer=not args.no_viewer)
 
 
 if __name__ == "__main__":

@@ -7,6 +7,8 @@ where the files are and how to open them. A session already simulated is reused,
 from __future__ import annotations
 
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -22,7 +24,7 @@ def demo_scenario():
     return scenario_from_dict({"seed": DEMO_SEED, "n_subjects": 1, "rig": {"preset": "avenue"}})
 
 
-def run_sim_demo(root: Path | None = None) -> int:
+def run_sim_demo(root: Path | None = None, open_viewer: bool = True) -> int:
     session = session_dir(data_root(root), DEMO_PROJECT, DEMO_SUBJECT, DEMO_SESSION)
     _simulate_once(session)
     calibration = _calibrate_once(session)
@@ -30,6 +32,8 @@ def run_sim_demo(root: Path | None = None) -> int:
     report = _analyse_once(recording)
     _print_comparison(recording, report)
     _print_where(session, recording, calibration)
+    if open_viewer:
+        _open_viewer_if_possible(recording)
     return 0
 
 
@@ -103,12 +107,27 @@ def _both(a: dict, b: dict, name: str, factor: float, digits: int = 1) -> str:
 
 
 def _print_where(session: Path, recording: Path, calibration) -> None:
-    rerun = Path(sys.executable).parent / "rerun"
+    kviz = Path(sys.executable).parent / "kviz"
     print(f"\nfiles: {session}")
     print(f"  calibration: {session / 'calibration' / 'calibration.rrd'} (every stage; "
           f"world: {calibration.world})")
     print(f"  the walk:    {recording}/*.rrd (sensors, analysis.rrd), steps.csv")
     print(f"  the truth:   {session / 'truth' / recording.name}/truth.rrd")
-    print("open them in the Rerun viewer:")
-    print(f"  {rerun} {session / 'calibration' / 'calibration.rrd'}")
-    print(f"  {rerun} {recording}/*.rrd {session / 'truth' / recording.name / 'truth.rrd'}")
+    print("look at them in the Rerun viewer (add --web for a browser):")
+    print(f"  the gait review:   {kviz} view {recording}")
+    print(f"  what the sensors delivered: {kviz} view {recording} --blueprint capture")
+    print(f"  the calibration:   {kviz} view {session}")
+    print(f"  a picture:         {kviz} screenshot {recording} --out gait.png")
+
+
+def _open_viewer_if_possible(recording: Path) -> None:
+    """With a display, the walk opens in the native viewer, which runs on after the demo."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        return
+    from kviz.headless_viewer import rerun_binary
+    from kviz.view_command import files_to_view
+
+    subprocess.Popen([str(rerun_binary()), *map(str, files_to_view(recording))],
+                     start_new_session=True, stdout=subprocess.DEVNULL,
+                     stderr=subprocess.DEVNULL)
+    print("opened the walk in the Rerun viewer")

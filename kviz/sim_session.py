@@ -29,7 +29,7 @@ from capture.sim.kinect_model import KinectModel
 from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
 from capture.sim.scenario import Scenario
-from capture.sim.scene import build_scene
+from capture.sim.scene import build_scene, world_from_marker
 from kviz.files import write_text_atomically
 from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest
 from kviz.sensor_writer import SensorRrdWriter
@@ -164,8 +164,16 @@ def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int
         notes=("Simulated: the truth of this walk is in ../truth/" + name + "/.",)))
     save_blueprint(capture_blueprint(list(poses)), folder, CAPTURE_BLUEPRINT)
     true_step_rows = write_recording_truth(staging, name, recording_id, body, t0_server_s,
-                                           clocks, rng_for(scenario, name, "reference"), poses)
+                                           clocks, rng_for(scenario, name, "reference"), poses,
+                                           _sim_from_origin_marker(scenario))
     return folder, true_step_rows
+
+
+def _sim_from_origin_marker(scenario) -> np.ndarray:
+    """Where the calibration's origin marker (1) stands; a rig without markers keeps the
+    simulator's world."""
+    origin = next((m for m in scenario.markers if m.id == 1), None)
+    return np.eye(4) if origin is None else world_from_marker(origin)
 
 
 def _write_depth_frames(writer, camera: DepthCamera, body, true_s, stamps_s, every_n: int,

@@ -7,10 +7,10 @@
     truth/<walk>/truth.toml        clocks: each client's true offset and drift, and where the
                                    reference's clock sits on the server's
     truth/<walk>/truth.rrd         the true skeleton, placements and rig poses, under the walk's
-                                   recording id, so that it opens beside what the sensors
-                                   reported (its world_from_sensor at world/sensors/<id> places
-                                   their skeletons; open it instead of, not with, an
-                                   analysis.rrd made from a calibration)
+                                   recording id and in the calibrated world's convention (the
+                                   floor below marker 1, X its facing, Z up), so that it opens
+                                   over the analysis: fused against true skeleton, calibrated
+                                   against true sensor poses
 """
 
 from __future__ import annotations
@@ -21,11 +21,13 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from calib import rigid
 from capture.sim.body import WalkingBody
 from capture.sim.scene import world_from_marker
 from capture.sim.truth import true_steps, write_reference_c3d
 from kviz import layout
 from kviz.calibration_file import toml_matrix, toml_value
+from kviz.calibration_truth import calibrated_world_from_sim
 from kviz.sensor_writer import skeleton_annotation_context, transform3d
 from kviz.steps_csv import step_rows, write_steps_csv
 from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS
@@ -36,8 +38,10 @@ TRUTH_RATE_HZ = 30.0
 
 def write_recording_truth(session: Path, name: str, recording_id: str, body: WalkingBody,
                           t0_server_s: float, clocks: dict[str, dict], rng,
-                          poses: dict[str, np.ndarray]) -> list[dict]:
-    """Writes truth/<walk>/; returns the walk's true steps as steps.csv rows."""
+                          poses: dict[str, np.ndarray], sim_from_origin_marker: np.ndarray
+                          ) -> list[dict]:
+    """Writes truth/<walk>/; returns the walk's true steps as steps.csv rows. Poses are in
+    the simulator's world; sim_from_origin_marker places the calibration's origin marker."""
     folder = session / TRUTH / name
     folder.mkdir(parents=True)
     write_reference_c3d(folder / "reference.c3d", body, rng)
@@ -51,7 +55,8 @@ def write_recording_truth(session: Path, name: str, recording_id: str, body: Wal
         lines += [f"{key} = {toml_value(float(value))}" for key, value in clock.items()]
         lines.append("")
     (folder / "truth.toml").write_text("\n".join(lines))
-    _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s, poses)
+    _write_truth_rrd(folder / "truth.rrd", recording_id, name, body, t0_server_s, poses,
+                     calibrated_world_from_sim(sim_from_origin_marker))
     return rows
 
 
@@ -71,19 +76,17 @@ def write_session_truth(scenario, poses: dict[str, np.ndarray], session: Path,
 
 
 def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody,
-                     t0_server_s: float, poses: dict[str, np.ndarray]) -> None:
+                     t0_server_s: float, poses: dict[str, np.ndarray],
+                     world_from_sim: np.ndarray) -> None:
     rec = rr.RecordingStream(layout.APPLICATION_ID, recording_id=recording_id)
     rec.save(path)
     rec.send_recording_name(name)
     rec.log(layout.WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log(layout.WORLD, skeleton_annotation_context(), static=True)
     for sensor_id, pose in poses.items():  # the rig as it truly stands
-        transform = transform3d(pose)
-        # Also where the sensor files' skeletons hang, so that opening a walk with its truth
-        # shows the six skeletons in the world before any calibration exists.
-        rec.log(layout.sensor(sensor_id), transform, static=True)
+        # Not at world/sensors/<id>: that is the calibrated pose, the analysis's to give.
         entity = layout.truth_sensor(sensor_id)
-        rec.log(entity, transform, static=True)
+        rec.log(entity, transform3d(world_from_sim @ pose), static=True)
         rec.log(entity, rr.Pinhole(image_from_camera=DEPTH_INTRINSICS.matrix(),
                                    resolution=[DEPTH_INTRINSICS.width_px,
                                                DEPTH_INTRINSICS.height_px],
@@ -91,7 +94,7 @@ def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody
                 static=True)
     every = max(1, round(1.0 / (TRUTH_RATE_HZ * np.median(np.diff(body.times_s)))))
     times = body.times_s[::every]
-    joints = body.joints_m[::every]
+    joints = rigid.apply(world_from_sim, body.joints_m[::every])
     rec.log(layout.TRUTH_SKELETON, rr.Points3D.from_fields(show_labels=False), static=True)
     rec.send_columns(
         layout.TRUTH_SKELETON,
@@ -103,7 +106,8 @@ def _write_truth_rrd(path: Path, recording_id: str, name: str, body: WalkingBody
         ).partition(lengths=np.full(len(times), N_JOINTS)),
     )
     rec.log(layout.TRUTH_PLACEMENTS, rr.Points3D(
-        positions=[p.position_m for p in body.placements], radii=0.02,
+        positions=rigid.apply(world_from_sim, np.array([p.position_m for p in
+                                                            body.placements])), radii=0.02,
         colors=[(220, 50, 50) if p.side == "L" else (50, 110, 230) for p in body.placements],
         labels=[f"true {p.side}" for p in body.placements]), static=True)
     rec.flush()

@@ -143,21 +143,15 @@ def write_report(result: StudyResult, out_dir: Path) -> list[Path]:
 def write_study_rrd(result: StudyResult, path: Path, plots: list[Path]) -> Path:
     """The report, the tables and every Bland-Altman plot, for the viewer."""
     import rerun as rr
-    import rerun.blueprint as rrb
 
+    from blueprints.files import save_blueprint
+    from blueprints.study import study_blueprint
     from kviz import layout
 
-    blueprint = rrb.Blueprint(rrb.Horizontal(
-        rrb.Tabs(rrb.TextDocumentView(origin=layout.STUDY_REPORT, name="report"),
-                 rrb.TextDocumentView(origin=layout.STUDY_TABLES, name="tables")),
-        rrb.Tabs(*[rrb.Grid(*[rrb.Spatial2DView(
-            origin=layout.study_bland_altman(p.parent.name, p.stem), name=p.stem)
-            for p in plots if p.parent.name == variant and p.stem.endswith(("_L", "_R"))],
-            name=variant.replace("_", " ")) for variant in dict.fromkeys(p.parent.name
-                                                                         for p in plots)]),
-        column_shares=[2, 3]), collapse_panels=True)
-    from blueprints.files import save_blueprint
-
+    half_plots = [p for p in plots if p.stem.endswith(("_L", "_R"))]
+    blueprint = study_blueprint({
+        variant: [p.stem for p in half_plots if p.parent.name == variant]
+        for variant in dict.fromkeys(p.parent.name for p in plots)})
     save_blueprint(blueprint, path.parent, "study")
     rec = rr.RecordingStream(layout.APPLICATION_ID)
     temporary = path.with_name(f".{path.name}.tmp")

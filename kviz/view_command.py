@@ -5,19 +5,18 @@ PATH may be a recording folder (its sensor files, analysis.rrd and, for a simula
 session's truth/<walk>/truth.rrd open together: they share one recording id), a session folder
 (its calibration.rrd), a study report folder (study.rrd) or a single `.rrd`. Each kviz file
 carries its own default blueprint (gait, calibration, study); the first file's is used, so a
-recording's analysis.rrd goes first. The headless screenshot can fire before a large
-recording (depth images: ~100 MB a walk) has loaded (../shared/RERUN-0.41.md).
+recording's analysis.rrd goes first. The screenshot is taken once everything has loaded
+(kviz.headless_viewer).
 """
 
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from kviz.errors import file_error
+from kviz.headless_viewer import rerun_binary
 from kviz.store import CALIBRATION_DIR
 
 WEB_PORT = 9090
@@ -32,6 +31,10 @@ def add_view_parsers(commands) -> None:
         "native viewer; --web serves the web viewer on localhost and prints its address.")
     view.add_argument("path", type=Path, metavar="PATH")
     view.add_argument("--web", action="store_true", help="serve the web viewer on localhost")
+    view.add_argument("--web-port", type=int, default=WEB_PORT, metavar="PORT",
+                      help=f"with --web: the page's port (default {WEB_PORT})")
+    view.add_argument("--grpc-port", type=int, default=GRPC_PORT, metavar="PORT",
+                      help=f"with --web: the data's port (default {GRPC_PORT})")
     view.add_argument("--blueprint", metavar="NAME",
                       help="lay the viewer out with NAME.rbl from beside the files (gait, "
                       "calibration, study)")
@@ -48,6 +51,9 @@ def add_view_parsers(commands) -> None:
                             help="lay the viewer out with NAME.rbl from beside the files")
     screenshot.add_argument("--size", default="1600x1000", metavar="WxH",
                             help="window size in points (default 1600x1000)")
+    screenshot.add_argument("--at", type=float, metavar="FRACTION",
+                            help="a walk: where along its capture_time to look, 0-1 "
+                            "(default 0.5)")
     screenshot.set_defaults(run=run_screenshot)
 
 
@@ -90,14 +96,10 @@ def with_blueprint(files: list[Path], name: str | None) -> list[Path]:
                      "calibration, study; written with analysis.rrd, calibration.rrd, study.rrd)")
 
 
-def rerun_binary() -> Path:
-    """The viewer binary inside the rerun-sdk package (the `rerun` script wraps it)."""
-    import rerun_cli
-
-    binary = Path(rerun_cli.__file__).parent / "rerun"
-    if not binary.is_file():
-        raise FileNotFoundError(f"no Rerun viewer binary at {binary}")
-    return binary
+def web_viewer_url(web_port: int, grpc_port: int) -> str:
+    """The page that loads the data the viewer's gRPC server holds (../shared/RERUN-0.41.md)."""
+    return (f"http://127.0.0.1:{web_port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc_port}"
+            "%2Fproxy")
 
 
 def run_view(args) -> int:
@@ -105,33 +107,41 @@ def run_view(args) -> int:
     command = [str(rerun_binary()), *map(str, files)]
     if args.web:
         command[1:1] = ["--serve-web", "--bind", "127.0.0.1", "--web-viewer-port",
-                        str(WEB_PORT), "--port", str(GRPC_PORT)]
-        print(f"web viewer: http://127.0.0.1:{WEB_PORT}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A"
-              f"{GRPC_PORT}%2Fproxy  (Ctrl+C stops it)")
+                        str(args.web_port), "--port", str(args.grpc_port)]
+        print(f"web viewer: {web_viewer_url(args.web_port, args.grpc_port)}  (Ctrl+C stops it)",
+              flush=True)
     print("viewing " + " ".join(map(str, files)))
     if args.dry_run:
         print(" ".join(command))
         return 0
     if not args.web and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print("no display here: try --web, or kviz screenshot", file=sys.stderr)
-    return subprocess.run(command, check=False).returncode
+    sys.stdout.flush()
+    # Become the viewer: Ctrl+C or a signal to this process then stops the viewer itself.
+    os.execv(command[0], command)
 
 
 def run_screenshot(args) -> int:
+    from kviz.headless_viewer import ViewerFailed, headless_viewer
+
     files = with_blueprint(files_to_view(args.path), args.blueprint)
     out = args.out.resolve()
     if not out.parent.is_dir():
         raise file_error(out, "its folder does not exist")
-    with tempfile.TemporaryDirectory() as settings:
-        # The viewer writes analytics settings under XDG folders: keep them out of $HOME.
-        env = {**os.environ, "XDG_CONFIG_HOME": settings, "XDG_DATA_HOME": settings}
-        done = subprocess.run(
-            # --new: never hand the files to a viewer already running on the default port.
-            [str(rerun_binary()), "--headless", "--new", "--screenshot-to", str(out),
-             "--window-size", args.size, *map(str, files)],
-            capture_output=True, text=True, timeout=300, env=env, check=False)
-    if done.returncode != 0 or not out.is_file():
-        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-        raise file_error(out, f"the headless viewer made no picture ({last})")
-    print(f"wrote {out}")
+    try:
+        with headless_viewer(files, size=args.size) as viewer:
+            viewer.wait_until_loaded()
+            if args.at is None:
+                viewer.show_recording_moment()
+            else:
+                viewer.show_recording_moment(args.at)
+            viewer.save_screenshot(out)
+            views = viewer.views()
+    except ViewerFailed as error:
+        raise file_error(out, f"the headless viewer made no picture: {error}") from None
+    print(f"wrote {out}: {len(views)} views")
+    for view in sorted(views, key=lambda v: v.name):
+        shown = "" if view.visible else " (hidden)"
+        print(f"  {view.view_class:<12} {view.name}{shown}"
+              + "".join(f"\n      {problem}" for problem in view.problems))
     return 0

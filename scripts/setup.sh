@@ -8,7 +8,8 @@ cd "$(dirname "$0")/.."
 VENV=.venv
 PYTHON=${PYTHON:-python3}
 REQUIRED_DEBS=(libusb-1.0-0)          # open3d and pyusb load libusb-1.0.so.0
-OPTIONAL_DEBS=(mesa-vulkan-drivers)   # software Vulkan for headless viewer screenshots
+# software Vulkan for headless viewer screenshots; a browser for the web viewer test
+OPTIONAL_DEBS=(mesa-vulkan-drivers chromium)
 
 missing_debs() {
   local pkg
@@ -37,7 +38,8 @@ install_debs() {
       echo "kviz setup: missing system packages; run: sudo apt-get install $missing" >&2
       exit 1
     fi
-    echo "kviz setup: for headless screenshots also run: sudo apt-get install $missing" >&2
+    echo "kviz setup: for headless screenshots and the browser test also run:" \
+      "sudo apt-get install $missing" >&2
   fi
 }
 

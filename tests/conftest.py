@@ -40,3 +40,15 @@ def imported_walk(gist_walk, tmp_path_factory) -> Path:
     recording = tmp_path_factory.mktemp("store") / "demo" / "human1" / "gist" / "human1_normal1"
     import_walk(gist_walk, recording)
     return recording
+
+
+@pytest.fixture(scope="session")
+def demo_session(tmp_path_factory) -> Path:
+    """`kviz demo` once per test session (about 30 s): the simulated avenue session,
+    calibrated, its walk analysed. Read-only for tests."""
+    from kviz.sim_demo import DEMO_PROJECT, DEMO_SESSION, DEMO_SUBJECT, run_sim_demo
+    from kviz.store import session_dir
+
+    root = tmp_path_factory.mktemp("demo")
+    run_sim_demo(root, open_viewer=False)
+    return session_dir(root, DEMO_PROJECT, DEMO_SUBJECT, DEMO_SESSION)

@@ -197,20 +197,3 @@ def test_bad_target_file_and_missing_captures_are_one_line_errors(tmp_path, caps
         read_target(session)
 
 
-@pytest.mark.slow
-@pytest.mark.viewer
-def test_calibration_rrd_shows_the_rig_and_the_detections(session, calibrated, tmp_path):
-    from kviz.calibration_log import MARKER_RGB
-    from kviz.calibration_run import write_outputs
-    from kviz.sensor_writer import sensor_color_rgb
-    from tests.test_viewer import pixels_near, screenshot
-
-    copy = tmp_path / "session"
-    copy.mkdir()
-    shutil.copytree(session / "calibration", copy / "calibration")
-    _, rrd = write_outputs(dataclasses.replace(calibrated, session_dir=copy))
-    image = screenshot([rrd], tmp_path / "calibration.png")
-    # every sensor's cloud in its colour in the rig view, the marker outlines and detections
-    for sensor_id in ("K1", "K3", "K5"):
-        assert pixels_near(image, sensor_color_rgb(sensor_id), tolerance=30) > 300, sensor_id
-    assert pixels_near(image, MARKER_RGB, tolerance=30) > 200

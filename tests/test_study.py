@@ -113,3 +113,29 @@ def test_study_command(study_session, tmp_path, capsys):
         run_study(study_session, processes=1)
     assert main(["study", str(tmp_path / "empty")]) == 2
     assert "no recordings" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+@pytest.mark.viewer
+def test_the_study_blueprint_in_the_viewer(study, tmp_path):
+    from blueprints.study import study_blueprint
+    from kviz.view_command import files_to_view
+    from tests.viewer_checks import (
+        assert_layout_shown,
+        assert_not_empty,
+        empty_recording_picture,
+        shoot,
+    )
+
+    written = write_report(study, tmp_path / "study")
+    files = files_to_view(tmp_path)  # the folder a study report was written to
+    assert files == [tmp_path / "study" / "study.rrd"]
+    halves = [p for p in written if p.suffix == ".png" and p.stem.endswith(("_L", "_R"))]
+    expected = study_blueprint({v: [p.stem for p in halves if p.parent.name == v]
+                                for v in dict.fromkeys(p.parent.name for p in halves)})
+    image, views = shoot(files, tmp_path / "study.png")
+    assert_layout_shown(views, expected)
+    assert_not_empty(image, empty_recording_picture(tmp_path))
+    # the first variant's Bland-Altman plots: white figures with blue points
+    white = (np.abs(image - 255).max(axis=2) < 8).mean()
+    assert white > 0.1, f"{white:.0%} white: no plots shown"
