@@ -10,6 +10,7 @@ from pathlib import Path
 from kviz import __version__
 from kviz.calibrate_command import add_calibrate_parser
 from kviz.compare_command import add_compare_parser
+from kviz.devices_command import add_devices_parser
 from kviz.errors import KvizError
 from kviz.reference_command import add_reference_parser
 from kviz.study_command import add_study_parsers
@@ -50,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_study_parsers(commands)
     add_compare_parser(commands)
     add_view_parsers(commands)
+    add_devices_parser(commands)
     _add_sim(commands)
     _add_sim_realism(commands)
     return parser
