@@ -9,6 +9,7 @@ from pathlib import Path
 
 from kviz import __version__
 from kviz.calibrate_command import add_calibrate_parser
+from kviz.capture_commands import add_capture_parsers
 from kviz.compare_command import add_compare_parser
 from kviz.devices_command import add_devices_parser
 from kviz.errors import KvizError
@@ -52,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_compare_parser(commands)
     add_view_parsers(commands)
     add_devices_parser(commands)
+    add_capture_parsers(commands)
     _add_sim(commands)
     _add_sim_realism(commands)
     return parser

@@ -55,6 +55,7 @@ class SensorEntry:
     tracking_states: TrackingStates = TrackingStates.SENSOR
     source: str | None = None  # the file the stream was made from, if any
     clock_offset_s: float | None = None  # client clock minus server clock, from sync
+    state: str = "complete"  # this sensor's file: complete, or partial (its client stopped)
 
 
 @dataclass(frozen=True)
@@ -131,10 +132,10 @@ _SENSOR_TYPES = {
     "file": str, "size_bytes": int, "sha256": str, "frames": int,
     "t_first_s": (float, int, type(None)), "t_last_s": (float, int, type(None)),
     "tracking_states": str, "source": (str, type(None)),
-    "clock_offset_s": (float, int, type(None)),
+    "clock_offset_s": (float, int, type(None)), "state": str,
 }
 _OPTIONAL_FIELDS = {"frame", "subject", "source", "notes", "t_first_s", "t_last_s",
-                    "tracking_states", "clock_offset_s"}
+                    "tracking_states", "clock_offset_s", "state"}
 
 
 def _check_fields(data: dict, types: dict, path: Path, where: str) -> None:

@@ -215,6 +215,11 @@ class SensorRrdWriter:
 
     # --- lifecycle ---------------------------------------------------------------------------
 
+    def flush(self) -> None:
+        """Everything logged so far onto disk (a recording in progress survives a crash up to
+        here)."""
+        self._rec.flush()
+
     def close(self) -> None:
         if not self._closed:
             self._rec.flush()

@@ -1,0 +1,308 @@
+"""`kviz client`: the program on each sensor's computer.
+
+Three threads: acquisition reads the sensor, stamps each frame in server time with the
+current clock estimate and keeps the last 2 s in a ring buffer (and hands frames to a running
+recording); the writer commits a recording's final frames to the local `.rrd`; the network
+thread (the caller's) talks to the server over one ZeroMQ DEALER socket: it joins (and rejoins:
+ZeroMQ reconnects, the client says hello again), synchronises the clock with NTP-style
+exchanges several times a second, reports its estimates, obeys start/stop, and serves its
+files in verified chunks on request.
+
+The client's store (`--store`) mirrors the server's layout: <recording>/<sensor>.rrd beside
+<sensor>.state.json. Nothing there is ever deleted by kviz.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import zmq
+
+from capture import protocol
+from capture.clock_sync import ClockEstimator, SyncSample
+from capture.frames import Sensor
+from capture.keys import secure_client_socket
+from capture.recorder import COMMIT_DELAY_S, Recorder, RingBuffer, read_status, salvage
+from capture.transfer import TransferRefused, describe_files, read_chunk
+from capture.virtual_clock import VirtualClock
+
+SYNC_INTERVAL_S = 0.1
+HEARTBEAT_INTERVAL_S = 0.5
+REPORT_INTERVAL_S = 1.0
+HELLO_INTERVAL_S = 2.0  # until the server answers (it may start after the client)
+WRITER_INTERVAL_S = 0.1
+
+
+@dataclass(frozen=True)
+class ClientKeys:
+    client_secret: Path
+    server_public: Path
+
+
+@dataclass(frozen=True)
+class ClientConfig:
+    server: str                      # tcp://host:port
+    store: Path                      # the client's own recordings
+    keys: ClientKeys | None = None
+    command_delay_s: float = 0.0     # testing aid: act on start/stop this much later
+    commit_delay_s: float = COMMIT_DELAY_S
+    trust_clock: bool = False        # a PTP/chrony clock: stamp with it, only monitor
+
+
+class CaptureClient:
+    def __init__(self, sensor: Sensor, clock: VirtualClock, config: ClientConfig):
+        self.sensor = sensor
+        self.sensor_id = sensor.sensor_id
+        self.clock = clock
+        self.config = config
+        self.ring = RingBuffer()
+        self.estimator = ClockEstimator()
+        self._estimate = None
+        self._recorder: Recorder | None = None
+        self._lock = threading.Lock()
+        self._outbox: queue.Queue[list[bytes]] = queue.Queue()
+        self._scheduled: list[tuple[float, protocol.Message]] = []
+        self._stop = threading.Event()
+        self.frames_seen = 0
+        self.frames_unstamped = 0
+        self.salvaged = salvage_unfinished(Path(config.store), self.sensor_id)
+
+    # --- threads -----------------------------------------------------------------------------
+
+    def run(self, until: threading.Event | None = None) -> None:
+        stop = until or self._stop
+        acquisition = threading.Thread(target=self._acquire, daemon=True, name="acquisition")
+        writer = threading.Thread(target=self._write_loop, args=(stop,), daemon=True,
+                                  name="writer")
+        acquisition.start()
+        writer.start()
+        try:
+            self._network_loop(stop)
+        finally:
+            self.sensor.close()
+            acquisition.join(timeout=2)
+            writer.join(timeout=2)
+            with self._lock:
+                if self._recorder is not None:
+                    self._recorder.abandon("the client was stopped during the recording")
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _acquire(self) -> None:
+        for frame in self.sensor.frames():
+            self.frames_seen += 1
+            server_s = self._to_server_s(frame.device_time_s)
+            if server_s is None:  # not synchronised yet: no server time to stamp with
+                self.frames_unstamped += 1
+                continue
+            self.ring.append(server_s, frame)
+            with self._lock:
+                if self._recorder is not None:
+                    self._recorder.offer(server_s, frame)
+
+    def _to_server_s(self, client_s: float) -> float | None:
+        if self.config.trust_clock:
+            return client_s
+        estimate = self._estimate
+        return None if estimate is None else estimate.to_server_s(client_s)
+
+    def _write_loop(self, stop: threading.Event) -> None:
+        while not stop.wait(WRITER_INTERVAL_S):
+            with self._lock:
+                recorder = self._recorder
+            now_server_s = self._to_server_s(self.clock.now_s())
+            if recorder is None or now_server_s is None:
+                continue
+            if recorder.commit_due(now_server_s):
+                with self._lock:
+                    self._recorder = None
+                self._send(protocol.STOPPED, **asdict(recorder.status))
+
+    # --- network -----------------------------------------------------------------------------
+
+    def _network_loop(self, stop: threading.Event) -> None:
+        context = zmq.Context()
+        socket = context.socket(zmq.DEALER)
+        socket.setsockopt(zmq.IDENTITY, self.sensor_id.encode())
+        socket.setsockopt(zmq.LINGER, 500)
+        if self.config.keys is not None:
+            secure_client_socket(socket, self.config.keys.client_secret,
+                                 self.config.keys.server_public)
+        socket.connect(self.config.server)
+        poller = zmq.Poller()
+        poller.register(socket, zmq.POLLIN)
+        timers = {"sync": 0.0, "heartbeat": 0.0, "report": 0.0, "hello": 0.0}
+        self._welcomed = False
+        try:
+            while not stop.is_set():
+                if poller.poll(5):
+                    self._receive(socket)
+                self._run_timers(socket, timers)
+                self._run_scheduled()
+                self._flush_outbox(socket)
+        finally:
+            socket.close()
+            context.term()
+
+    def _run_timers(self, socket, timers: dict) -> None:
+        now = time.monotonic()
+        if not self._welcomed and now >= timers["hello"]:
+            self._send(protocol.HELLO, sensor_id=self.sensor_id,
+                       salvaged=[asdict(s) for s in self.salvaged])
+            timers["hello"] = now + HELLO_INTERVAL_S
+        if now >= timers["sync"]:
+            socket.send_multipart(protocol.encode(protocol.SYNC_REQUEST, t1=self.clock.now_s()))
+            timers["sync"] = now + SYNC_INTERVAL_S
+        if self._welcomed and now >= timers["heartbeat"]:
+            with self._lock:
+                recording = self._recorder.status.recording if self._recorder else None
+            self._send(protocol.HEARTBEAT, recording=recording, frames_seen=self.frames_seen)
+            timers["heartbeat"] = now + HEARTBEAT_INTERVAL_S
+        if self._welcomed and now >= timers["report"] and self._estimate is not None:
+            self._report_clock()
+            timers["report"] = now + REPORT_INTERVAL_S
+
+    def _receive(self, socket) -> None:
+        try:
+            message = protocol.decode(socket.recv_multipart(zmq.NOBLOCK))
+        except zmq.Again:
+            return
+        except protocol.ProtocolError as error:
+            print(f"{self.sensor_id}: ignored a message from the server: {error}", flush=True)
+            return
+        if message.kind == protocol.SYNC_REPLY:
+            self._add_sync_sample(message, self.clock.now_s())
+        elif message.kind == protocol.WELCOME:
+            self._welcomed = True
+        elif message.kind in (protocol.START, protocol.STOP):
+            self._scheduled.append((time.monotonic() + self.config.command_delay_s, message))
+        elif message.kind == protocol.LIST_FILES:
+            self._list_files(message)
+        elif message.kind == protocol.READ_CHUNK:
+            self._read_chunk(message)
+
+    def _add_sync_sample(self, reply: protocol.Message, t4_s: float) -> None:
+        self.estimator.add(SyncSample(reply["t1"], reply["t2"], reply["t3"], t4_s))
+        estimate = self.estimator.estimate()
+        if estimate is not None:
+            self._estimate = estimate
+
+    def _report_clock(self) -> None:
+        estimate = self._estimate
+        now_s = self.clock.now_s()
+        self._send(protocol.CLOCK_REPORT, at_client_s=now_s,
+                   at_server_s=estimate.to_server_s(now_s),
+                   offset_s=estimate.offset_at(now_s), drift_ppm=estimate.drift * 1e6,
+                   round_trip_s=estimate.min_round_trip_s, n_samples=estimate.n_samples,
+                   uncertainty_s=estimate.uncertainty_s)
+
+    def _run_scheduled(self) -> None:
+        now = time.monotonic()
+        due = [m for t, m in self._scheduled if t <= now]
+        self._scheduled = [(t, m) for t, m in self._scheduled if t > now]
+        for message in due:
+            if message.kind == protocol.START:
+                self._start(message)
+            else:
+                self._stop_recording(message)
+
+    def _start(self, message: protocol.Message) -> None:
+        recording = message["recording"]
+        path = resolve_new_file(Path(self.config.store), recording, f"{self.sensor_id}.rrd")
+        if path is None or self._to_server_s(0.0) is None:
+            why = "not synchronised yet" if path else "its file exists already"
+            self._send(protocol.FAILED, request_id=recording, message=f"{self.sensor_id}: "
+                       f"cannot record {recording}: {why}")
+            return
+        recorder = Recorder(path, self.sensor_id, recording, message["recording_id"],
+                            message["t_start_s"], self.config.commit_delay_s)
+        for server_s, frame in self.ring.since(message["t_start_s"]):
+            recorder.offer(server_s, frame)
+        with self._lock:
+            self._recorder = recorder
+        self._send(protocol.STARTED, recording=recording)
+
+    def _stop_recording(self, message: protocol.Message) -> None:
+        with self._lock:
+            recorder = self._recorder
+        if recorder is not None and recorder.status.recording == message["recording"]:
+            recorder.stop(message["t_stop_s"])
+
+    def _list_files(self, message: protocol.Message) -> None:
+        try:
+            files = describe_files(Path(self.config.store), message["recording"])
+        except TransferRefused as error:
+            self._send(protocol.FAILED, request_id=message["request_id"], message=str(error))
+            return
+        self._send(protocol.FILES, request_id=message["request_id"],
+                   recording=message["recording"], files=files)
+
+    def _read_chunk(self, message: protocol.Message) -> None:
+        try:
+            data, digest = read_chunk(Path(self.config.store), message["name"],
+                                      message["offset"], message["size"])
+        except TransferRefused as error:
+            self._send(protocol.FAILED, request_id=message["request_id"], message=str(error))
+            return
+        self._outbox.put(protocol.encode(protocol.CHUNK, blob=data,
+                                         request_id=message["request_id"],
+                                         name=message["name"], offset=message["offset"],
+                                         sha256=digest))
+
+    def _send(self, kind: str, **fields) -> None:
+        self._outbox.put(protocol.encode(kind, **_json_safe(fields)))
+
+    def _flush_outbox(self, socket) -> None:
+        while True:
+            try:
+                socket.send_multipart(self._outbox.get_nowait())
+            except queue.Empty:
+                return
+
+
+def resolve_new_file(store: Path, recording: str, name: str) -> Path | None:
+    """store/recording/name for a recording the server asked for: inside the store (no
+    traversal), and not there yet (None if it is: nothing is overwritten)."""
+    folder = store / recording
+    resolve_in_store_folder(store, recording)
+    path = folder / name
+    return None if path.exists() else path
+
+
+def resolve_in_store_folder(store: Path, recording: str) -> None:
+    """Refuses a recording name that would leave the store (raises TransferRefused)."""
+    probe = Path(recording)
+    if probe.is_absolute() or ".." in probe.parts or "\\" in recording or "\0" in recording:
+        raise TransferRefused(f"recording {recording!r}: outside the store")
+    (store / probe).mkdir(parents=True, exist_ok=True)
+    if not (store / probe).resolve().is_relative_to(store.resolve()):
+        raise TransferRefused(f"recording {recording!r}: outside the store")
+
+
+def salvage_unfinished(store: Path, sensor_id: str) -> list:
+    """Recordings this sensor left unfinished (a crash, a kill): made readable, marked
+    partial."""
+    salvaged = []
+    if not store.is_dir():
+        return salvaged
+    for state_file in sorted(store.rglob(f"{sensor_id}.state.json")):
+        rrd = state_file.with_name(f"{sensor_id}.rrd")
+        try:
+            status = read_status(rrd)
+        except (OSError, ValueError):
+            continue
+        if status.state == "recording" and (rrd.exists() or
+                                            rrd.with_name(rrd.name + ".unclosed").exists()):
+            salvaged.append(salvage(rrd))
+    return salvaged
+
+
+def _json_safe(fields: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in fields.items()}
