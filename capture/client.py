@@ -28,7 +28,7 @@ from capture.clock_sync import ClockEstimator, SyncSample
 from capture.frames import Sensor
 from capture.keys import secure_client_socket
 from capture.recorder import COMMIT_DELAY_S, Recorder, RingBuffer, read_status, salvage
-from capture.transfer import TransferRefused, describe_files, read_chunk
+from capture.transfer import TransferRefused, describe_files, path_in_store, read_chunk
 from capture.virtual_clock import VirtualClock
 
 SYNC_INTERVAL_S = 0.1
@@ -200,6 +200,7 @@ class CaptureClient:
                    at_server_s=estimate.to_server_s(now_s),
                    offset_s=estimate.offset_at(now_s), drift_ppm=estimate.drift * 1e6,
                    round_trip_s=estimate.min_round_trip_s, n_samples=estimate.n_samples,
+                   drift_fitted=estimate.drift_fitted,
                    uncertainty_s=estimate.uncertainty_s)
 
     def _run_scheduled(self) -> None:
@@ -214,7 +215,11 @@ class CaptureClient:
 
     def _start(self, message: protocol.Message) -> None:
         recording = message["recording"]
-        path = resolve_new_file(Path(self.config.store), recording, f"{self.sensor_id}.rrd")
+        try:
+            path = resolve_new_file(Path(self.config.store), recording, f"{self.sensor_id}.rrd")
+        except TransferRefused as error:
+            self._send(protocol.FAILED, request_id=recording, message=str(error))
+            return
         if path is None or self._to_server_s(0.0) is None:
             why = "not synchronised yet" if path else "its file exists already"
             self._send(protocol.FAILED, request_id=recording, message=f"{self.sensor_id}: "
@@ -268,21 +273,9 @@ class CaptureClient:
 
 def resolve_new_file(store: Path, recording: str, name: str) -> Path | None:
     """store/recording/name for a recording the server asked for: inside the store (no
-    traversal), and not there yet (None if it is: nothing is overwritten)."""
-    folder = store / recording
-    resolve_in_store_folder(store, recording)
-    path = folder / name
+    traversal: TransferRefused), and not there yet (None if it is: nothing is overwritten)."""
+    path = path_in_store(store, f"{recording}/{name}")
     return None if path.exists() else path
-
-
-def resolve_in_store_folder(store: Path, recording: str) -> None:
-    """Refuses a recording name that would leave the store (raises TransferRefused)."""
-    probe = Path(recording)
-    if probe.is_absolute() or ".." in probe.parts or "\\" in recording or "\0" in recording:
-        raise TransferRefused(f"recording {recording!r}: outside the store")
-    (store / probe).mkdir(parents=True, exist_ok=True)
-    if not (store / probe).resolve().is_relative_to(store.resolve()):
-        raise TransferRefused(f"recording {recording!r}: outside the store")
 
 
 def salvage_unfinished(store: Path, sensor_id: str) -> list:

@@ -25,7 +25,7 @@ from capture import protocol
 from capture.keys import secure_server_socket, start_authenticator
 from capture.recorder import COMMIT_DELAY_S
 from capture.sync_log import SyncLog
-from capture.transfer import TransferFailed, fetch_file
+from capture.transfer import TransferFailed, TransferRefused, fetch_file, path_in_store
 from kviz.errors import KvizError
 from kviz.manifest import (
     Manifest,
@@ -252,7 +252,7 @@ class CaptureServer:
     def _run_job(self, target: tuple[str, bytes], job, arguments: dict) -> None:
         try:
             self._reply(target, ok=True, result=job(**arguments))
-        except (KvizError, TransferFailed, ValueError, TypeError) as error:
+        except (KvizError, TransferFailed, TransferRefused, ValueError, TypeError) as error:
             self._reply(target, ok=False, error=str(error))
 
     def _reply(self, target: tuple[str, bytes], **fields) -> None:
@@ -327,7 +327,7 @@ class CaptureServer:
     def fetch_recording(self, recording: str) -> dict:
         """Every connected client's files of a recording, verified, into the store; the
         manifest says what arrived."""
-        folder = self.store / recording
+        folder = path_in_store(self.store, recording)
         manifest = read_manifest(folder)
         write_manifest(folder, manifest.with_state(RecordingState.TRANSFERRING), replace=True)
         entries, notes, partial = dict(manifest.sensors), list(manifest.notes), False

@@ -33,6 +33,7 @@ from capture.virtual_clock import VirtualClock
 from kviz.vocabulary import TrackingState
 
 IMAGE_LOOP_S = 1.0
+MAX_LAG_S = 0.5
 JPEG_QUALITY = 90
 
 
@@ -62,18 +63,21 @@ class SimSensor:
                                       body, grid_s, rng) if self.streams is Streams.ALL else None
 
     def frames(self) -> Iterator[SensorFrame]:
+        """Frame k is exposed at start + k / 30 s and stamped with that instant on the sensor
+        computer's clock (the SDK stamps the exposure, not the delivery): a busy machine
+        delivers late but stamps right. Only a stall beyond MAX_LAG_S drops frames."""
         period_s = 1.0 / FRAME_RATE_HZ
-        next_s = time.monotonic()
+        start_wall_s, start_mono_s = time.time(), time.monotonic()
         k = 0
         while not self._closed.is_set():
-            delay_s = next_s - time.monotonic()
+            delay_s = start_mono_s + k * period_s - time.monotonic()
             if delay_s > 0 and self._closed.wait(delay_s):
                 return
-            yield self._frame(k, self.clock.now_s())
+            if -delay_s > MAX_LAG_S:  # stalled: skip to now, as a Kinect drops frames
+                k = int((time.monotonic() - start_mono_s) / period_s)
+                continue
+            yield self._frame(k, self.clock.at_wall_s(start_wall_s + k * period_s))
             k += 1
-            next_s += period_s
-            if next_s < time.monotonic() - period_s:  # fell behind: drop, as a Kinect does
-                next_s = time.monotonic()
 
     def close(self) -> None:
         self._closed.set()
