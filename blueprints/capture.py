@@ -15,7 +15,7 @@ def capture_blueprint(sensor_ids: list[str]) -> rrb.Blueprint:
                               contents=["+ /world/**", *without_images(sensor_ids)])
     depth = [rrb.Spatial2DView(name=f"{s} depth, bodies", origin=layout.sensor_depth(s))
              for s in sensor_ids]
-    clocks = rrb.TimeSeriesView(name="clock offsets (s)", origin=layout.SYNC)
+    clocks = rrb.TimeSeriesView(name="clock offsets and round trips (ms)", origin=layout.SYNC)
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(world, clocks, row_shares=[3, 1]), rrb.Grid(*depth),
                        column_shares=[2, 3]),

@@ -27,6 +27,7 @@ from capture import protocol
 from capture.clock_sync import ClockEstimator, SyncSample
 from capture.frames import Sensor
 from capture.keys import secure_client_socket
+from capture.live_view import shrink_images
 from capture.recorder import COMMIT_DELAY_S, Recorder, RingBuffer, read_status, salvage
 from capture.transfer import TransferRefused, describe_files, path_in_store, read_chunk
 from capture.virtual_clock import VirtualClock
@@ -52,6 +53,7 @@ class ClientConfig:
     command_delay_s: float = 0.0     # testing aid: act on start/stop this much later
     commit_delay_s: float = COMMIT_DELAY_S
     trust_clock: bool = False        # a PTP/chrony clock: stamp with it, only monitor
+    live_every: int = 3              # every n-th frame to the server's live view (0: none)
 
 
 class CaptureClient:
@@ -105,6 +107,16 @@ class CaptureClient:
             with self._lock:
                 if self._recorder is not None:
                     self._recorder.offer(server_s, frame)
+            if self.config.live_every and self.frames_seen % self.config.live_every == 0:
+                self._send_live(server_s, frame)
+
+    def _send_live(self, server_s: float, frame) -> None:
+        blob = None
+        if frame.depth_mm is not None and frame.body_index is not None:
+            blob = shrink_images(frame.depth_mm, frame.body_index)
+        self._outbox.put(protocol.encode(protocol.LIVE, blob=blob, server_s=server_s,
+                                         joints_m=frame.joints_m.tolist(),
+                                         states=frame.tracking_states.tolist()))
 
     def _to_server_s(self, client_s: float) -> float | None:
         if self.config.trust_clock:

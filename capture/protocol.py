@@ -30,6 +30,7 @@ STOPPED = "stopped"              # recording, frames, first/last_frame_server_s,
 FILES = "files"                  # request_id, recording, files [{name, size_bytes, sha256}]
 CHUNK = "chunk"                  # request_id, name, offset, sha256 (+ the bytes)
 FAILED = "failed"                # request_id, message
+LIVE = "live"                    # server_s, joints_m, states (+ shrunk depth and body index)
 # server -> client
 WELCOME = "welcome"              # server_time_s
 SYNC_REPLY = "sync_reply"        # t1, t2, t3
@@ -42,7 +43,7 @@ CONTROL = "control"              # command, arguments -> REPLY
 REPLY = "reply"                  # ok, result or error
 
 KINDS = frozenset({HELLO, SYNC_REQUEST, CLOCK_REPORT, HEARTBEAT, STARTED, STOPPED, FILES, CHUNK,
-                   FAILED, WELCOME, SYNC_REPLY, START, STOP, LIST_FILES, READ_CHUNK, CONTROL,
+                   FAILED, LIVE, WELCOME, SYNC_REPLY, START, STOP, LIST_FILES, READ_CHUNK, CONTROL,
                    REPLY})
 
 

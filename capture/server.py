@@ -50,6 +50,8 @@ class ServerConfig:
     control_port: int = 5556
     keys: Path | None = None           # the keys folder of `kviz keys`; None: no CURVE
     warn_offset_s: float = DEFAULT_WARN_S
+    live: str | None = None            # the live view: spawn, a viewer address, or a .rrd
+    live_calibration: Path | None = None  # places the live clouds in the world
 
 
 @dataclass
@@ -87,6 +89,7 @@ class CaptureServer:
         self._request_ids = itertools.count(1)
         self._lock = threading.Lock()
         self.ready = threading.Event()
+        self.live = None
 
     # --- the loop ----------------------------------------------------------------------------
 
@@ -101,6 +104,7 @@ class CaptureServer:
         poller.register(clients, zmq.POLLIN)
         poller.register(control, zmq.POLLIN)
         sockets = {"clients": clients, "control": control}
+        self.live = self._open_live()
         self.ready.set()
         try:
             while not stop.is_set():
@@ -114,11 +118,26 @@ class CaptureServer:
         finally:
             if self.recording and self.recording.sync_log:
                 self.recording.sync_log.close()
+            if self.live is not None:
+                self.live.close()
             clients.close(linger=0)
             control.close(linger=0)
             if authenticator is not None:
                 authenticator.stop()
             context.term()
+
+    def _open_live(self):
+        if self.config.live is None:
+            return None
+        from capture.live_view import LiveView, open_live_recording
+
+        poses = None
+        if self.config.live_calibration is not None:
+            from kviz.calibration_file import read_calibration
+
+            calibration = read_calibration(self.config.live_calibration)
+            poses = {s: c.world_from_sensor for s, c in calibration.sensors.items()}
+        return LiveView(open_live_recording(self.config.live), poses)
 
     def _bind(self, context, port: int):
         socket = context.socket(zmq.ROUTER)
@@ -161,6 +180,7 @@ class CaptureServer:
         handler = {
             protocol.HELLO: self._on_hello, protocol.CLOCK_REPORT: self._on_clock_report,
             protocol.STOPPED: self._on_stopped, protocol.STARTED: self._on_started,
+            protocol.LIVE: self._on_live,
         }.get(message.kind)
         if handler is not None:
             handler(sensor_id, message)
@@ -199,10 +219,22 @@ class CaptureServer:
             client.warned = True
             self.log(f"warning: {sensor_id}: clock uncertain by {uncertainty_s * 1e3:.2f} ms "
                      f"(> {self.config.warn_offset_s * 1e3:.1f} ms)")
+        if self.live is not None:
+            self.live.clock(sensor_id, message["at_server_s"], message["offset_s"],
+                            message["round_trip_s"])
         recording = self.recording
         if recording is not None and recording.sync_log is not None:
             recording.sync_log.log(sensor_id, message["at_server_s"], message["offset_s"],
                                    message["round_trip_s"])
+
+    def _on_live(self, sensor_id: str, message: protocol.Message) -> None:
+        if self.live is None or sensor_id not in self.clients:
+            return
+        try:
+            self.live.frame(sensor_id, message["server_s"], message["joints_m"],
+                            message["states"], message.blob)
+        except (KeyError, ValueError) as error:
+            self.log(f"{sensor_id}: a live frame not shown: {error}")
 
     def _on_started(self, sensor_id: str, message: protocol.Message) -> None:
         self.log(f"{sensor_id}: recording {message['recording']}")

@@ -4,7 +4,7 @@ the corridor again and again.
 
 Skeletons are what the sensor model (capture.sim.kinect_model) reports along one walk, computed
 once at start and replayed in a loop. With Streams.ALL, depth and body-index images are
-rendered for the first second of the walk and cycled, and the colour image is one JPEG of the
+rendered for one second in which the sensor sees the walker, and cycled, and the colour image is one JPEG of the
 lab: rendering 1080p colour at 30 Hz is beyond this machine, and the capture path (buffering,
 writing, transfer) does not depend on the pictures changing.
 
@@ -59,8 +59,10 @@ class SimSensor:
                                   observation.positions_m, np.nan)
         self._states = np.where(observation.body_visible[:, None], observation.states,
                                 TrackingState.NOT_TRACKED).astype(np.uint8)
-        self._images = _render_images(build_scene(scenario.markers, with_markers=False), pose,
-                                      body, grid_s, rng) if self.streams is Streams.ALL else None
+        self._images = None
+        if self.streams is Streams.ALL:
+            self._images = _render_images(build_scene(scenario.markers, with_markers=False),
+                                          pose, body, _seen_second(grid_s, observation), rng)
 
     def frames(self) -> Iterator[SensorFrame]:
         """Frame k is exposed at start + k / 30 s and stamped with that instant on the sensor
@@ -90,6 +92,16 @@ class SimSensor:
         m = k % len(depth)
         return SensorFrame(device_time_s, self._joints_m[n], self._states[n],
                            depth_mm=depth[m], body_index=body_index[m], color_jpeg=jpeg)
+
+
+def _seen_second(grid_s: np.ndarray, observation) -> np.ndarray:
+    """The frame times of the image loop: one second in the middle of the span in which this
+    sensor reports the walker (the start of the walk, if it never does), so that the loop
+    shows him."""
+    seen = np.flatnonzero(observation.body_visible)
+    n = int(IMAGE_LOOP_S * FRAME_RATE_HZ)
+    first = 0 if len(seen) == 0 else max(0, int(seen[len(seen) // 2]) - n // 2)
+    return grid_s[first:first + n]
 
 
 def _render_images(scene, pose, body, grid_s, rng):

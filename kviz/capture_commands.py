@@ -49,6 +49,11 @@ def _add_server(commands) -> None:
                         help="authenticate and encrypt with the keys of `kviz keys`")
     server.add_argument("--warn-ms", type=float, default=2.0,
                         help="warn when a client's clock is uncertain by more (default 2)")
+    server.add_argument("--live", metavar="TARGET",
+                        help="show what the clients see: spawn (a viewer here), a viewer "
+                        "address (rerun+http://...), or a .rrd file")
+    server.add_argument("--calibration", type=Path, metavar="TOML",
+                        help="with --live: place the clouds with this calibration.toml")
     server.add_argument("--for-s", type=float, help="stop after this long (tests, benchmarks)")
     server.set_defaults(run=_run_server)
 
@@ -68,6 +73,8 @@ def _add_client(commands) -> None:
                         help="this client's key pair (with --server-key)")
     client.add_argument("--server-key", type=Path, metavar="FILE.key",
                         help="the server's public key")
+    client.add_argument("--live-every", type=int, default=3, metavar="N",
+                        help="every N-th frame to the server's live view (0: none; default 3)")
     client.add_argument("--trust-clock", action="store_true",
                         help="the computers share a PTP/chrony clock: stamp with it and only "
                         "monitor the offset")
@@ -114,7 +121,8 @@ def _run_server(args) -> int:
 
     config = ServerConfig(store=args.store, bind=args.bind, port=args.port,
                           control_port=args.control_port, keys=args.keys,
-                          warn_offset_s=args.warn_ms / 1e3)
+                          warn_offset_s=args.warn_ms / 1e3, live=args.live,
+                          live_calibration=args.calibration)
     server = CaptureServer(config, log=lambda text: print(text, flush=True))
     stop = _stop_on_signal(args.for_s)
     print(f"kviz server: clients tcp://{args.bind}:{args.port}, control "
@@ -136,7 +144,8 @@ def _run_client(args) -> int:
             raise KvizError("--key and --server-key go together")
         keys = ClientKeys(args.key, args.server_key)
     config = ClientConfig(server=args.server, store=args.store, keys=keys,
-                          command_delay_s=args.command_delay_s, trust_clock=args.trust_clock)
+                          command_delay_s=args.command_delay_s, trust_clock=args.trust_clock,
+                          live_every=args.live_every)
     client = CaptureClient(sensor, clock, config)
     for status in client.salvaged:
         print(f"{sensor.sensor_id}: {status.recording} was left unfinished: kept as partial "

@@ -1,0 +1,71 @@
+"""The server's live view: what two simulated clients (all streams) see, in a .rrd the viewer
+opens with the capture blueprint: skeletons, shrunk depth and body-index images, clouds and
+clock offsets per sensor."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from capture.client import CaptureClient, ClientConfig
+from capture.frames import Streams
+from capture.live_view import LIVE_INTRINSICS, shrink_images, unpack_images
+from capture.server import CaptureServer, ServerConfig
+from capture.sim_sensor import SimSensor
+from capture.virtual_clock import VirtualClock
+from kviz import layout
+from kviz.headless_viewer import free_port
+from kviz.rrd_files import open_rrd
+from tests.waiting import wait_for
+
+
+def test_shrunk_images_round_trip():
+    rng = np.random.default_rng(2)
+    depth = rng.integers(0, 8000, (424, 512)).astype(np.uint16)
+    body = rng.integers(0, 6, (424, 512)).astype(np.uint8)
+    small_depth, small_body = unpack_images(shrink_images(depth, body))
+    assert small_depth.shape == (LIVE_INTRINSICS.height_px, LIVE_INTRINSICS.width_px)
+    assert np.array_equal(small_depth, depth[::2, ::2])
+    assert np.array_equal(small_body, body[::2, ::2])
+    with pytest.raises(ValueError, match="bytes"):
+        unpack_images(b"\0" * 10)
+
+
+@pytest.mark.slow
+def test_the_live_view_shows_every_client(tmp_path):
+    live = tmp_path / "live.rrd"
+    port = free_port()
+    server = CaptureServer(ServerConfig(store=tmp_path / "server", port=port,
+                                        control_port=free_port(), live=str(live)),
+                           log=lambda _text: None)
+    stop = threading.Event()
+    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True)]
+    for sensor_id, offset_s in (("K1", 0.4), ("K2", -0.7)):
+        clock = VirtualClock(offset_s, 20.0)
+        client = CaptureClient(SimSensor(sensor_id, Streams.ALL, clock), clock,
+                               ClientConfig(server=f"tcp://127.0.0.1:{port}",
+                                            store=tmp_path / sensor_id, live_every=2))
+        threads.append(threading.Thread(target=client.run, args=(stop,), daemon=True))
+    for thread in threads:
+        thread.start()
+    try:
+        wait_for(lambda: len(server.connected()) == 2 or None, 30, "both clients joined")
+        time.sleep(3.0)
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=10)
+    entities = open_rrd(live).entity_paths()
+    for sensor_id in ("K1", "K2"):
+        for entity in (layout.sensor_skeleton(sensor_id), layout.sensor_depth(sensor_id),
+                       layout.sensor_body_index(sensor_id), layout.sensor_points(sensor_id),
+                       layout.sync_offset(sensor_id)):
+            assert entity in entities, entity
+    # the offsets shown are the clocks' (about +0.4 s and -0.7 s, in ms)
+    offsets = open_rrd(live).table(layout.CAPTURE_TIME, layout.sync_offset("K2"))
+    values = np.concatenate([np.asarray(v) for v in offsets.column(
+        layout.column(layout.sync_offset("K2"), "Scalars:scalars")).to_pylist()])
+    assert abs(np.median(values) + 700.0) < 1.0
