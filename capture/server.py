@@ -13,6 +13,7 @@ from __future__ import annotations
 import itertools
 import json
 import queue
+import re
 import threading
 import time
 import uuid
@@ -304,7 +305,7 @@ class CaptureServer:
         sensors = self.connected()
         if not sensors:
             raise KvizError("no client is connected")
-        parts = [check_name(project, "project"), check_name(subject, "subject"),
+        parts = [check_name(project, "project"), check_pseudonym(subject),
                  check_name(session, "session"), check_name(name, "recording")]
         relative = "/".join(parts)
         folder = self.store / relative
@@ -430,6 +431,18 @@ class CaptureServer:
         from capture.store_index import index_store
 
         return index_store(self.store)
+
+
+PSEUDONYM = re.compile(r"[A-Za-z]{1,8}-?[0-9]{1,6}")
+
+
+def check_pseudonym(subject: str) -> str:
+    """Subject ids are pseudonyms (a few letters and a number: S01, P-0042), never names:
+    the store's paths and every file's metadata carry them."""
+    if not PSEUDONYM.fullmatch(subject):
+        raise KvizError(f"subject {subject!r} is not a pseudonym: use a code such as S01 "
+                        "(letters, then digits), never a name")
+    return subject
 
 
 def _expected_sensors(manifest: Manifest) -> list[str]:

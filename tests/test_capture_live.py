@@ -69,3 +69,14 @@ def test_the_live_view_shows_every_client(tmp_path):
     values = np.concatenate([np.asarray(v) for v in offsets.column(
         layout.column(layout.sync_offset("K2"), "Scalars:scalars")).to_pylist()])
     assert abs(np.median(values) + 700.0) < 1.0
+
+
+def test_subjects_are_pseudonyms():
+    from capture.server import check_pseudonym
+    from kviz.errors import KvizError
+
+    for good in ("S01", "P-0042", "sub7"):
+        assert check_pseudonym(good) == good
+    for bad in ("JohnSmith", "Smith, John", "S01/../x", ""):
+        with pytest.raises(KvizError, match="pseudonym"):
+            check_pseudonym(bad)
