@@ -5,8 +5,8 @@ the corridor again and again.
 Skeletons are what the sensor model (capture.sim.kinect_model) reports along one walk, computed
 once at start and replayed in a loop. With Streams.ALL, depth and body-index images are
 rendered for one second in which the sensor sees the walker, and cycled, and the colour image
-is one JPEG of the lab: rendering 1080p colour at 30 Hz is beyond this machine, and the capture path (buffering,
-writing, transfer) does not depend on the pictures changing.
+is one JPEG of the lab: rendering 1080p colour at 30 Hz is beyond this machine, and the
+capture path (buffering, writing, transfer) does not depend on the pictures changing.
 
 The sensor's computer has its own clock (capture.virtual_clock.VirtualClock): frames carry its
 stamps, which is what the client's clock synchronisation has to undo.
