@@ -40,7 +40,7 @@ from capture.gist import read_skeleton_file, sensor_files, unwrap_minute_clock
 from kviz import layout
 from kviz.errors import file_error
 from kviz.rrd_files import open_rrd, timestamps_s
-from kviz.sensor_reader import SensorRrd
+from kviz.sensor_reader import ImageStream, SensorRrd
 from kviz.vocabulary import N_JOINTS, TrackingState
 
 # Streams of one instant differ by less than this; consecutive 30-Hz frames by more.
@@ -136,8 +136,9 @@ class ReplaySensor:
 
     def _wait_until_due(self, start_s: float, offset_s: float) -> bool:
         """Waits until `clock() - start_s >= offset_s`; False if closed first."""
+        due_s = start_s + offset_s  # one absolute instant: sleeping the difference reaches it
         while not self._closed.is_set():
-            remaining_s = offset_s - (self._clock() - start_s)
+            remaining_s = due_s - self._clock()
             if remaining_s <= 0:
                 return True
             self._sleep(min(remaining_s, MAX_SLEEP_S))
@@ -183,39 +184,42 @@ def gist_sensor_id(path: Path) -> str:
 
 def rrd_take(path: Path, sensor_id: str | None, streams: Streams) -> ReplayTake:
     reader = SensorRrd(path, sensor_id)
-    with_images = streams is Streams.ALL
-    skeleton_entity = layout.sensor_skeleton(reader.sensor_id)
-    if with_images and not reader.has(skeleton_entity):  # e.g. a calibration capture
-        skeletons_times_s = np.zeros(0)
+    if streams is not Streams.ALL:
+        times_s, positions_m, states = _skeletons(reader)
+        return ReplayTake(sensor_id=reader.sensor_id, times_s=times_s, positions_m=positions_m,
+                          states=states, skeleton_of_frame=np.arange(len(times_s)))
+    if reader.has(layout.sensor_skeleton(reader.sensor_id)):
+        skeleton_times_s, positions_m, states = _skeletons(reader)
+    else:  # images only, e.g. a calibration capture
+        skeleton_times_s = np.zeros(0)
         positions_m, states = np.zeros((0, N_JOINTS, 3)), np.zeros((0, N_JOINTS), np.uint8)
-    else:
-        skeletons = reader.skeletons()
-        skeletons_times_s, positions_m, states = (
-            skeletons.times_s, skeletons.positions_m.copy(), skeletons.states)
-        positions_m[states == TrackingState.NOT_TRACKED] = np.nan
-    if not with_images:
-        return ReplayTake(sensor_id=reader.sensor_id, times_s=skeletons_times_s,
-                          positions_m=positions_m, states=states,
-                          skeleton_of_frame=np.arange(len(skeletons_times_s)))
     counts = reader.image_counts()
     depth = reader.depth() if counts["depth_frames"] else None
     body_index = reader.body_index() if counts["body_index_frames"] else None
     color_times_s, color_jpegs = (color_jpeg_blobs(path, reader.sensor_id)
                                   if counts["color_frames"] else (None, None))
-    image_times = [s.times_s for s in (depth, body_index) if s is not None]
-    image_times += [color_times_s] if color_times_s is not None else []
-    times_s = frame_times_s(skeletons_times_s, image_times)
+    image_times_s = [times for times in (_times(depth), _times(body_index), color_times_s)
+                     if times is not None]
+    times_s = frame_times_s(skeleton_times_s, image_times_s)
+
+    def index_of_frame(stream_times_s):
+        return None if stream_times_s is None else nearest_within(stream_times_s, times_s)
+
     return ReplayTake(
         sensor_id=reader.sensor_id, times_s=times_s, positions_m=positions_m, states=states,
-        skeleton_of_frame=nearest_within(skeletons_times_s, times_s),
-        depth_mm=None if depth is None else depth.frames,
-        depth_of_frame=None if depth is None else nearest_within(depth.times_s, times_s),
-        body_index=None if body_index is None else body_index.frames,
-        body_index_of_frame=(None if body_index is None
-                             else nearest_within(body_index.times_s, times_s)),
-        color_jpegs=color_jpegs,
-        color_of_frame=None if color_jpegs is None else nearest_within(color_times_s, times_s),
+        skeleton_of_frame=index_of_frame(skeleton_times_s),
+        depth_mm=_images(depth), depth_of_frame=index_of_frame(_times(depth)),
+        body_index=_images(body_index), body_index_of_frame=index_of_frame(_times(body_index)),
+        color_jpegs=color_jpegs, color_of_frame=index_of_frame(color_times_s),
     )
+
+
+def _skeletons(reader: SensorRrd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """times_s, positions_m (NaN wherever NotTracked, whatever the file holds there), states."""
+    stream = reader.skeletons()
+    positions_m = stream.positions_m.copy()
+    positions_m[stream.states == TrackingState.NOT_TRACKED] = np.nan
+    return stream.times_s, positions_m, stream.states
 
 
 def color_jpeg_blobs(path: Path, sensor_id: str) -> tuple[np.ndarray, pa.Array]:
@@ -254,6 +258,14 @@ def nearest_within(source_times_s: np.ndarray, target_times_s: np.ndarray,
     nearest = np.where(np.abs(source[left] - targets) <= np.abs(source[right] - targets),
                        left, right)
     return np.where(np.abs(source[nearest] - targets) <= tolerance_s, nearest, NO_FRAME)
+
+
+def _times(stream: ImageStream | None) -> np.ndarray | None:
+    return None if stream is None else stream.times_s
+
+
+def _images(stream: ImageStream | None) -> np.ndarray | None:
+    return None if stream is None else stream.frames
 
 
 def _pick(images: np.ndarray | None, index_of_frame: np.ndarray | None, k: int):
