@@ -44,7 +44,7 @@ class SimSensor:
         spec = next((s for s in scenario.sensors if s.id == sensor_id), None)
         if spec is None:
             raise ValueError(f"sim:{sensor_id}: the {preset} rig has sensors "
-                             f"{', '.join(scenario.sensor_ids)}")
+                             f"{', '.join(scenario.sensor_ids())}")
         self.sensor_id = sensor_id
         self.streams = Streams(streams)
         self.clock = clock or VirtualClock()

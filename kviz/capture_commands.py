@@ -69,6 +69,8 @@ def _add_client(commands) -> None:
     client.add_argument("--store", type=Path, required=True, metavar="DIR",
                         help="this computer's recordings")
     client.add_argument("--streams", choices=["skeleton", "all"], default="all")
+    client.add_argument("--loop", action="store_true",
+                        help="replay: start the file again at its end")
     client.add_argument("--key", type=Path, metavar="FILE.key_secret",
                         help="this client's key pair (with --server-key)")
     client.add_argument("--server-key", type=Path, metavar="FILE.key",
@@ -137,7 +139,7 @@ def _run_client(args) -> int:
 
     clock = VirtualClock(args.clock_offset_s, args.clock_drift_ppm,
                          args.clock_anchor_s if args.clock_anchor_s is not None else time.time())
-    sensor = open_sensor(args.sensor, args.sensor_id, args.streams, clock)
+    sensor = open_sensor(args.sensor, args.sensor_id, args.streams, clock, args.loop)
     keys = None
     if args.key or args.server_key:
         if not (args.key and args.server_key):
@@ -155,22 +157,27 @@ def _run_client(args) -> int:
     return 0
 
 
-def open_sensor(source: str, sensor_id: str | None, streams: str, clock):
-    from capture.frames import Streams
+def open_sensor(source: str, sensor_id: str | None, streams: str, clock, loop: bool = False):
+    """The sensor a `--sensor` names, its frames stamped on `clock` (the computer's)."""
+    from capture.frames import SensorUnavailable, Streams
 
     kind, _, rest = source.partition(":")
-    if kind == "sim":
-        from capture.sim_sensor import SimSensor
+    try:
+        if kind == "sim":
+            from capture.sim_sensor import SimSensor
 
-        return SimSensor(sensor_id or rest, Streams(streams), clock)
-    if kind == "replay":
-        from capture.replay_sensor import ReplaySensor
+            return SimSensor(sensor_id or rest, Streams(streams), clock)
+        if kind == "replay":
+            from capture.replay_sensor import ReplaySensor
 
-        return ReplaySensor(Path(rest), sensor_id, Streams(streams))
-    if kind == "kinect2":
-        from capture.kinect2 import Kinect2Sensor
+            return ReplaySensor(Path(rest), sensor_id, Streams(streams), loop=loop,
+                                wall_clock=clock.now_s)
+        if kind == "kinect2":
+            from capture.kinect2 import Kinect2Sensor
 
-        return Kinect2Sensor(sensor_id or "K1", Streams(streams))
+            return Kinect2Sensor(sensor_id or "K1", Streams(streams), wall_clock=clock.now_s)
+    except (SensorUnavailable, ValueError) as error:
+        raise KvizError(f"--sensor {source}: {error}") from None
     raise KvizError(f"--sensor {source!r}: expected sim:K<n>, replay:PATH or kinect2")
 
 

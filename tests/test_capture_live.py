@@ -80,3 +80,62 @@ def test_subjects_are_pseudonyms():
     for bad in ("JohnSmith", "Smith, John", "S01/../x", ""):
         with pytest.raises(KvizError, match="pseudonym"):
             check_pseudonym(bad)
+
+
+@pytest.mark.slow
+def test_a_replayed_gist_sensor_records_its_own_frames(tmp_path, gist_walk):
+    """A real GIST file through a client at its pace: what the server fetches holds the file's
+    skeletons, in order, spaced as in the file."""
+    from capture.control import ControlClient
+    from capture.gist import read_skeleton_file
+    from capture.replay_sensor import ReplaySensor
+    from kviz.sensor_reader import SensorRrd
+
+    source = gist_walk / "human1_normal1_SkeletonData1.csv"
+    truth = read_skeleton_file(source, "K1")
+    port, control_port = free_port(), free_port()
+    server = CaptureServer(ServerConfig(store=tmp_path / "server", port=port,
+                                        control_port=control_port), log=lambda _text: None)
+    clock = VirtualClock(-0.3, 40.0)
+    client = CaptureClient(ReplaySensor(source, "K1", wall_clock=clock.now_s), clock,
+                           ClientConfig(server=f"tcp://127.0.0.1:{port}",
+                                        store=tmp_path / "client"))
+    stop = threading.Event()
+    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
+               threading.Thread(target=client.run, args=(stop,), daemon=True)]
+    for thread in threads:
+        thread.start()
+    try:
+        with ControlClient(f"tcp://127.0.0.1:{control_port}") as control:
+            wait_for(lambda: server.status()["clients"].get("K1", {}).get("clock") or None, 30,
+                     "K1 synchronised")
+            started = control.call("start", project="p", subject="S01", session="s", name="w")
+            time.sleep(1.5)
+            control.call("stop")
+            assert control.call("fetch", recording=started["recording"])["state"] == "complete"
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=10)
+    recorded = SensorRrd(tmp_path / "server" / started["recording"] / "K1.rrd").skeletons()
+    assert recorded.n_frames > 20
+    # the recorded frames are consecutive rows of the file, spaced as the file's times are
+    first = int(np.argmin(np.nansum(np.abs(truth.positions_m - recorded.positions_m[0]),
+                                    axis=(1, 2))))
+    rows = slice(first, first + recorded.n_frames)
+    assert np.allclose(recorded.positions_m, truth.positions_m[rows], equal_nan=True)
+    file_times_s = np.unwrap(truth.raw_times_s, period=60.0)  # the seconds field wraps
+    assert np.allclose(np.diff(recorded.times_s), np.diff(file_times_s[rows]), atol=3e-3)
+
+
+def test_client_sensor_errors_are_one_line(tmp_path, capsys):
+    from kviz.cli import main
+
+    for source, fault in (("sim:K9", "the avenue rig has sensors"),
+                          ("kinect2", "pykinect2"), ("replay:" + str(tmp_path / "x.rrd"),
+                                                     "no such file"), ("usb", "expected")):
+        code = main(["client", "--sensor", source, "--server", "tcp://127.0.0.1:1",
+                     "--store", str(tmp_path)])
+        assert code == 2
+        error = capsys.readouterr().err.strip()
+        assert fault in error and len(error.splitlines()) == 1, error
