@@ -166,7 +166,8 @@ class CaptureClient:
         now = time.monotonic()
         if not self._welcomed and now >= timers["hello"]:
             self._send(protocol.HELLO, sensor_id=self.sensor_id,
-                       salvaged=[asdict(s) for s in self.salvaged])
+                       salvaged=[asdict(s) for s in self.salvaged],
+                       holdings=holdings(Path(self.config.store), self.sensor_id))
             timers["hello"] = now + HELLO_INTERVAL_S
         if now >= timers["sync"]:
             socket.send_multipart(protocol.encode(protocol.SYNC_REQUEST, t1=self.clock.now_s()))
@@ -213,7 +214,7 @@ class CaptureClient:
                    offset_s=estimate.offset_at(now_s), drift_ppm=estimate.drift * 1e6,
                    round_trip_s=estimate.min_round_trip_s, n_samples=estimate.n_samples,
                    drift_fitted=estimate.drift_fitted,
-                   uncertainty_s=estimate.uncertainty_s)
+                   uncertainty_s=estimate.uncertainty_s, trusting=self.config.trust_clock)
 
     def _run_scheduled(self) -> None:
         now = time.monotonic()
@@ -288,6 +289,19 @@ def resolve_new_file(store: Path, recording: str, name: str) -> Path | None:
     traversal: TransferRefused), and not there yet (None if it is: nothing is overwritten)."""
     path = path_in_store(store, f"{recording}/{name}")
     return None if path.exists() else path
+
+
+def holdings(store: Path, sensor_id: str) -> list[dict]:
+    """This client's recordings of its sensor: where, in what state, how many frames."""
+    found = []
+    for state_file in sorted(Path(store).rglob(f"{sensor_id}.state.json")):
+        try:
+            status = read_status(state_file.with_name(f"{sensor_id}.rrd"))
+        except (OSError, ValueError, TypeError):
+            continue
+        found.append({"recording": status.recording, "state": status.state,
+                      "frames": status.frames})
+    return found
 
 
 def salvage_unfinished(store: Path, sensor_id: str) -> list:

@@ -62,6 +62,7 @@ class ClientState:
     lost: bool = False
     clock: dict = field(default_factory=dict)
     salvaged: list = field(default_factory=list)
+    holdings: dict[str, dict] = field(default_factory=dict)  # recording -> its state there
     warned: bool = False
 
 
@@ -205,8 +206,9 @@ class CaptureServer:
     def _on_hello(self, sensor_id: str, message: protocol.Message) -> None:
         with self._lock:
             known = sensor_id in self.clients
-            self.clients[sensor_id] = ClientState(sensor_id, time.time(),
-                                                  salvaged=message.get("salvaged", []))
+            self.clients[sensor_id] = ClientState(
+                sensor_id, time.time(), salvaged=message.get("salvaged", []),
+                holdings={h["recording"]: h for h in message.get("holdings", [])})
         self.log(f"{sensor_id}: {'rejoined' if known else 'joined'}")
         self.send(sensor_id, protocol.WELCOME, server_time_s=time.time())
 
@@ -215,11 +217,10 @@ class CaptureServer:
         if client is None:
             return
         client.clock = dict(message.fields)
-        uncertainty_s = message.get("uncertainty_s", message["round_trip_s"] / 2)
-        if uncertainty_s > self.config.warn_offset_s and not client.warned:
+        warning = clock_warning(message.fields, self.config.warn_offset_s)
+        if warning and not client.warned:
             client.warned = True
-            self.log(f"warning: {sensor_id}: clock uncertain by {uncertainty_s * 1e3:.2f} ms "
-                     f"(> {self.config.warn_offset_s * 1e3:.1f} ms)")
+            self.log(f"warning: {sensor_id}: {warning}")
         if self.live is not None:
             self.live.clock(sensor_id, message["at_server_s"], message["offset_s"],
                             message["round_trip_s"])
@@ -241,6 +242,11 @@ class CaptureServer:
         self.log(f"{sensor_id}: recording {message['recording']}")
 
     def _on_stopped(self, sensor_id: str, message: protocol.Message) -> None:
+        client = self.clients.get(sensor_id)
+        if client is not None:
+            client.holdings[message["recording"]] = {
+                "recording": message["recording"], "state": message["state"],
+                "frames": message["frames"]}
         recording = self.recording
         if recording is not None and message["recording"] == recording.relative:
             recording.statuses[sensor_id] = dict(message.fields)
@@ -374,6 +380,7 @@ class CaptureServer:
                 continue
             entries[sensor_id] = entry
             partial |= sensor_partial
+        notes += clock_notes(self.clients, expected)
         state = (RecordingState.FAILED if not entries else
                  RecordingState.PARTIAL if partial or set(expected) - set(entries)
                  else RecordingState.COMPLETE)
@@ -430,7 +437,36 @@ class CaptureServer:
     def list_store(self) -> dict:
         from capture.store_index import index_store
 
-        return index_store(self.store)
+        with self._lock:
+            holdings = {s: dict(c.holdings) for s, c in self.clients.items()}
+        return index_store(self.store, holdings)
+
+
+def clock_warning(report: dict, threshold_s: float) -> str | None:
+    """Corrected clocks warn when the correction is uncertain; a trusted (PTP/chrony) clock,
+    not corrected, warns when it is off."""
+    if report.get("trusting"):
+        offset_s = abs(report["offset_s"])
+        return (f"trusted clock off by {offset_s * 1e3:.2f} ms (> {threshold_s * 1e3:.1f} ms)"
+                if offset_s > threshold_s else None)
+    uncertainty_s = report.get("uncertainty_s", report["round_trip_s"] / 2)
+    return (f"clock uncertain by {uncertainty_s * 1e3:.2f} ms (> {threshold_s * 1e3:.1f} ms)"
+            if uncertainty_s > threshold_s else None)
+
+
+def clock_notes(clients: dict[str, ClientState], sensors: list[str]) -> list[str]:
+    """The manifest's summary of each client's clock at the fetch."""
+    notes = []
+    for sensor_id in sensors:
+        clock = clients[sensor_id].clock if sensor_id in clients else {}
+        if not clock:
+            continue
+        mode = "trusted (PTP/chrony)" if clock.get("trusting") else "corrected"
+        notes.append(f"{sensor_id} clock, {mode}: offset {clock['offset_s']:+.6f} s, drift "
+                     f"{clock['drift_ppm']:+.1f} ppm, uncertainty "
+                     f"{clock.get('uncertainty_s', 0.0) * 1e3:.3f} ms, "
+                     f"{clock['n_samples']} exchanges")
+    return notes
 
 
 PSEUDONYM = re.compile(r"[A-Za-z]{1,8}-?[0-9]{1,6}")

@@ -9,7 +9,11 @@ from kviz.errors import KvizError
 from kviz.manifest import MANIFEST_NAME, RecordingState, read_manifest
 
 
-def index_store(store: Path) -> dict:
+def index_store(store: Path, client_holdings: dict[str, dict[str, dict]] | None = None
+                ) -> dict:
+    """client_holdings: {sensor: {recording: {state, frames}}} as the connected clients
+    reported them: what exists where."""
+    holdings = client_holdings or {}
     recordings = []
     for manifest_path in sorted(Path(store).rglob(MANIFEST_NAME)):
         folder = manifest_path.parent
@@ -21,6 +25,15 @@ def index_store(store: Path) -> dict:
                                "flags": [str(error)]})
             continue
         recordings.append(_entry(relative, manifest))
+    for entry in recordings:
+        entry["on_clients"] = sorted(s for s, held in holdings.items()
+                                     if entry["recording"] in held)
+    known = {entry["recording"] for entry in recordings}
+    only_on_clients = sorted({r for held in holdings.values() for r in held} - known)
+    for relative in only_on_clients:
+        recordings.append({"recording": relative, "state": "on clients only",
+                           "on_clients": sorted(s for s, h in holdings.items() if relative in h),
+                           "flags": ["not on the server"]})
     return {"store": str(store), "recordings": recordings}
 
 

@@ -139,3 +139,31 @@ def test_client_sensor_errors_are_one_line(tmp_path, capsys):
         assert code == 2
         error = capsys.readouterr().err.strip()
         assert fault in error and len(error.splitlines()) == 1, error
+
+
+def test_a_trusted_clock_is_only_monitored_and_warned_about(tmp_path):
+    """--trust-clock: frames keep the local clock; a clock 5 ms off draws the warning."""
+    logged = []
+    port = free_port()
+    server = CaptureServer(ServerConfig(store=tmp_path / "server", port=port,
+                                        control_port=free_port()), log=logged.append)
+    clock = VirtualClock(0.005, 0.0)
+    client = CaptureClient(SimSensor("K1", clock=clock), clock,
+                           ClientConfig(server=f"tcp://127.0.0.1:{port}",
+                                        store=tmp_path / "client", trust_clock=True))
+    stop = threading.Event()
+    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
+               threading.Thread(target=client.run, args=(stop,), daemon=True)]
+    for thread in threads:
+        thread.start()
+    try:
+        warning = wait_for(lambda: next((line for line in logged
+                                         if "trusted clock off by" in line), None),
+                           30, "the warning")
+        off_ms = float(warning.split("off by ")[1].split(" ms")[0])
+        assert abs(off_ms - 5.0) < 0.5
+        assert client._to_server_s(123.0) == 123.0  # not corrected
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=10)

@@ -82,6 +82,12 @@ def test_a_flipped_byte_is_refetched_and_a_cut_transfer_resumes(tmp_path, monkey
         folder = tmp_path / "server" / started["recording"]
         verify_files(folder, read_manifest(folder))
         assert (folder / "K1.rrd").read_bytes() == rrd.read_bytes()
+        # the manifest summarises the clock (0.2 s ahead, 10 ppm); the store says what is where
+        notes = " ".join(read_manifest(folder).notes)
+        assert "K1 clock, corrected: offset +0.200" in notes
+        listing = {r["recording"]: r for r in control.call("list")["recordings"]}
+        assert listing[started["recording"]]["state"] == "complete"
+        assert listing[started["recording"]]["on_clients"] == ["K1"]
         control.close()
     finally:
         stop.set()
