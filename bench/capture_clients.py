@@ -43,7 +43,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_FILE = REPO / "bench" / "results" / "capture_clients.json"
-CLIENT_MODE = "renamed-sim-client"  # argv[1] when this script runs as one client
 RIG_SENSORS = 6                     # the avenue preset: K1-K6
 FRAME_RATE_HZ = 30.0
 FRAME_PERIOD_S = 1 / FRAME_RATE_HZ
@@ -62,23 +61,6 @@ TARGET_DROPS = 0
 
 # --- the client processes -------------------------------------------------------------------
 
-def run_renamed_client(argv: list[str]) -> int:
-    """`kviz client` whose simulated sensor takes the --id it is given, so that more clients
-    than the rig has sensors can run (the real CLI would refuse sim:K7)."""
-    from kviz import capture_commands, cli
-
-    real_open_sensor = capture_commands.open_sensor
-
-    def open_renamed_sensor(source: str, sensor_id: str | None, *options, **keywords):
-        # the real opener with the rig's id (from sim:K<n>), then the client's own id
-        sensor = real_open_sensor(source, None, *options, **keywords)
-        sensor.sensor_id = sensor_id or sensor.sensor_id
-        return sensor
-
-    capture_commands.open_sensor = open_renamed_sensor
-    return cli.main(["client", *argv])
-
-
 @dataclass(frozen=True)
 class InjectedClock:
     offset_s: float
@@ -92,13 +74,11 @@ class InjectedClock:
 
 def client_command(sensor_index: int, server: str, store: Path, clock: InjectedClock,
                    lifetime_s: float) -> list[str]:
+    # sixteen clients play the rig's six sensors in turn, each under its own id
     sensor_id = f"K{sensor_index}"
     rig_id = f"K{(sensor_index - 1) % RIG_SENSORS + 1}"
-    if sensor_id == rig_id:
-        launcher = [sys.executable, "-m", "kviz.cli", "client", "--sensor", f"sim:{sensor_id}"]
-    else:
-        launcher = [sys.executable, str(Path(__file__).resolve()), CLIENT_MODE,
-                    "--sensor", f"sim:{rig_id}", "--id", sensor_id]
+    launcher = [sys.executable, "-m", "kviz.cli", "client", "--sensor", f"sim:{rig_id}",
+                "--id", sensor_id]
     # --for-s: a client outlives this script by at most lifetime_s, even if it is killed
     return [*launcher, "--server", server, "--store", str(store), "--streams", "skeleton",
             "--clock-offset-s", repr(clock.offset_s), "--clock-drift-ppm", repr(clock.drift_ppm),
@@ -469,8 +449,6 @@ def print_table(runs: list[dict], about: dict) -> None:
 
 
 def main() -> None:
-    if len(sys.argv) > 1 and sys.argv[1] == CLIENT_MODE:
-        sys.exit(run_renamed_client(sys.argv[2:]))
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clients", type=int, nargs="+", default=[2, 6, 16])
     parser.add_argument("--seconds", type=float, default=10.0)

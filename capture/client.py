@@ -31,6 +31,7 @@ from capture.live_view import shrink_images
 from capture.recorder import COMMIT_DELAY_S, Recorder, RingBuffer, read_status, salvage
 from capture.transfer import TransferRefused, describe_files, path_in_store, read_chunk
 from capture.virtual_clock import VirtualClock
+from kviz.sensor_writer import warm_up_logging
 
 SYNC_INTERVAL_S = 0.1
 HEARTBEAT_INTERVAL_S = 0.5
@@ -73,6 +74,7 @@ class CaptureClient:
         self.frames_seen = 0
         self.frames_unstamped = 0
         self.salvaged = salvage_unfinished(Path(config.store), self.sensor_id)
+        warm_up_logging()
 
     # --- threads -----------------------------------------------------------------------------
 

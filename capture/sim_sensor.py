@@ -30,7 +30,7 @@ from capture.sim.render import DepthCamera
 from capture.sim.scenario import scenario_from_dict
 from capture.sim.scene import build_scene
 from capture.virtual_clock import VirtualClock
-from kviz.vocabulary import TrackingState
+from kviz.vocabulary import TrackingState, sensor_number
 
 IMAGE_LOOP_S = 1.0
 MAX_LAG_S = 0.5
@@ -38,18 +38,22 @@ JPEG_QUALITY = 90
 
 
 class SimSensor:
-    def __init__(self, sensor_id: str, streams: Streams = Streams.SKELETON,
-                 clock: VirtualClock | None = None, seed: int = 1, preset: str = "avenue"):
+    def __init__(self, rig_sensor: str, streams: Streams = Streams.SKELETON,
+                 clock: VirtualClock | None = None, seed: int = 1, preset: str = "avenue",
+                 sensor_id: str | None = None):
+        """rig_sensor: which sensor of the rig to simulate; sensor_id: the id this one goes
+        by (default the same; another lets sixteen clients play the six of the rig)."""
         scenario = scenario_from_dict({"seed": seed, "n_subjects": 1, "rig": {"preset": preset}})
-        spec = next((s for s in scenario.sensors if s.id == sensor_id), None)
+        spec = next((s for s in scenario.sensors if s.id == rig_sensor), None)
         if spec is None:
-            raise ValueError(f"sim:{sensor_id}: the {preset} rig has sensors "
+            raise ValueError(f"sim:{rig_sensor}: the {preset} rig has sensors "
                              f"{', '.join(scenario.sensor_ids())}")
-        self.sensor_id = sensor_id
+        self.sensor_id = sensor_id or rig_sensor
+        sensor_number(self.sensor_id)
         self.streams = Streams(streams)
         self.clock = clock or VirtualClock()
         self._closed = threading.Event()
-        rng = np.random.default_rng([seed, int(sensor_id[1:])])
+        rng = np.random.default_rng([seed, sensor_number(self.sensor_id)])
         pose = look_at(spec.position_m, spec.look_at_m)
         body = walk_body(scenario.subjects[0], scenario.recordings, rng)
         grid_s = body.times_s[0] + np.arange(

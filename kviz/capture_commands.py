@@ -166,7 +166,7 @@ def open_sensor(source: str, sensor_id: str | None, streams: str, clock, loop: b
         if kind == "sim":
             from capture.sim_sensor import SimSensor
 
-            return SimSensor(sensor_id or rest, Streams(streams), clock)
+            return SimSensor(rest, Streams(streams), clock, sensor_id=sensor_id)
         if kind == "replay":
             from capture.replay_sensor import ReplaySensor
 

@@ -256,6 +256,22 @@ class SensorRrdWriter:
             self._cameras_logged.add("color")
 
 
+def warm_up_logging() -> None:
+    """Log a skeleton batch and a depth image into memory once. Rerun's first log call
+    imports some 370 modules (pandas among them), ~0.3 s of CPU: a capture client does it at
+    start, not when a recording begins, where sixteen clients doing it at once on two cores
+    stalled their sensors for seconds (bench/capture_clients.py)."""
+    rec = rr.RecordingStream(layout.APPLICATION_ID)
+    rec.memory_recording()
+    rec.send_columns(
+        "warm_up", indexes=[rr.TimeColumn(layout.CAPTURE_TIME, timestamp=np.array([0.0]))],
+        columns=[*rr.Points3D.columns(positions=np.zeros((1, 3))),
+                 *rr.AnyValues.columns(**{layout.TRACKING_STATE: np.zeros(1, np.uint8)})])
+    rec.set_time(layout.CAPTURE_TIME, timestamp=0.0)
+    rec.log("warm_up", rr.DepthImage(np.zeros((2, 2), np.uint16), meter=1000.0))
+    rec.disconnect()
+
+
 def transform3d(target_from_source: np.ndarray) -> rr.Transform3D:
     """A 4x4 rigid transform as Rerun's Transform3D (of the child entity in its parent)."""
     return rr.Transform3D(translation=target_from_source[:3, 3],
