@@ -380,7 +380,8 @@ class CaptureServer:
                 continue
             entries[sensor_id] = entry
             partial |= sensor_partial
-        notes += clock_notes(self.clients, expected)
+        notes = [n for n in notes if not any(n.startswith(f"{s} clock,") for s in expected)]
+        notes += clock_notes(self.clients, expected)  # the latest, not one per fetch
         state = (RecordingState.FAILED if not entries else
                  RecordingState.PARTIAL if partial or set(expected) - set(entries)
                  else RecordingState.COMPLETE)

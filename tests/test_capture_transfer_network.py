@@ -83,8 +83,10 @@ def test_a_flipped_byte_is_refetched_and_a_cut_transfer_resumes(tmp_path, monkey
         verify_files(folder, read_manifest(folder))
         assert (folder / "K1.rrd").read_bytes() == rrd.read_bytes()
         # the manifest summarises the clock (0.2 s ahead, 10 ppm); the store says what is where
-        notes = " ".join(read_manifest(folder).notes)
-        assert "K1 clock, corrected: offset +0.200" in notes
+        clock_notes = [n for n in read_manifest(folder).notes if n.startswith("K1 clock,")]
+        assert len(clock_notes) == 1 and "corrected" in clock_notes[0]
+        offset_s = float(clock_notes[0].split("offset ")[1].split(" s")[0])
+        assert abs(offset_s - clock.true_offset_s(time.time())) < 0.5e-3
         listing = {r["recording"]: r for r in control.call("list")["recordings"]}
         assert listing[started["recording"]]["state"] == "complete"
         assert listing[started["recording"]]["on_clients"] == ["K1"]
