@@ -14,6 +14,7 @@ The client's store (`--store`) mirrors the server's layout: <recording>/<sensor>
 
 from __future__ import annotations
 
+import contextlib
 import math
 import queue
 import threading
@@ -38,6 +39,7 @@ HEARTBEAT_INTERVAL_S = 0.5
 REPORT_INTERVAL_S = 1.0
 HELLO_INTERVAL_S = 2.0  # until the server answers (it may start after the client)
 WRITER_INTERVAL_S = 0.1
+DROPPABLE = frozenset({protocol.HELLO, protocol.HEARTBEAT, protocol.CLOCK_REPORT, protocol.LIVE})
 
 
 @dataclass(frozen=True)
@@ -69,6 +71,7 @@ class CaptureClient:
         self._recorder: Recorder | None = None
         self._lock = threading.Lock()
         self._outbox: queue.Queue[list[bytes]] = queue.Queue()
+        self._unsent: list[bytes] | None = None  # waits for the server to be reachable
         self._scheduled: list[tuple[float, protocol.Message]] = []
         self._stop = threading.Event()
         self.frames_seen = 0
@@ -172,7 +175,10 @@ class CaptureClient:
                        holdings=holdings(Path(self.config.store), self.sensor_id))
             timers["hello"] = now + HELLO_INTERVAL_S
         if now >= timers["sync"]:
-            socket.send_multipart(protocol.encode(protocol.SYNC_REQUEST, t1=self.clock.now_s()))
+            # t1 must be the sending instant: sent here, and dropped if it cannot go
+            with contextlib.suppress(zmq.Again):
+                socket.send_multipart(protocol.encode(protocol.SYNC_REQUEST,
+                                                      t1=self.clock.now_s()), zmq.NOBLOCK)
             timers["sync"] = now + SYNC_INTERVAL_S
         if self._welcomed and now >= timers["heartbeat"]:
             with self._lock:
@@ -279,12 +285,26 @@ class CaptureClient:
         self._outbox.put(protocol.encode(kind, **_json_safe(fields)))
 
     def _flush_outbox(self, socket) -> None:
+        """Sends what is queued without ever blocking (a DEALER with no server to talk to
+        would block the loop, and with it shutdown): messages that only matter now (hello,
+        heartbeats, clock reports, live frames) are dropped, the others wait their turn."""
         while True:
+            frames = self._unsent or self._next_queued()
+            if frames is None:
+                return
             try:
-                socket.send_multipart(self._outbox.get_nowait())
-            except queue.Empty:
+                socket.send_multipart(frames, zmq.NOBLOCK)
+                self._unsent = None
+            except zmq.Again:
+                droppable = protocol.decode(frames).kind in DROPPABLE
+                self._unsent = None if droppable else frames
                 return
 
+    def _next_queued(self) -> list[bytes] | None:
+        try:
+            return self._outbox.get_nowait()
+        except queue.Empty:
+            return None
 
 def resolve_new_file(store: Path, recording: str, name: str) -> Path | None:
     """store/recording/name for a recording the server asked for: inside the store (no
