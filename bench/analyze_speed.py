@@ -1,10 +1,14 @@
-"""How long `kviz analyze` takes on a six-sensor recording (target: a 10-s walk in <= 2 s wall).
+"""How long `kviz analyze` takes, and how it grows with the walk's duration and the number of
+sensors (issue 9: a 10-s six-sensor walk in <= 2 s wall; growth linear), with its peak memory.
 
-    .venv/bin/python bench/analyze_speed.py [--durations 10 20 40] [--sensors 6]
+    .venv/bin/python bench/analyze_speed.py [--quick] [--json PATH]
 
 Builds a store recording of a synthetic walker seen by N sensors (the walker of
 tests/synthetic_walk.py, every sensor seeing the whole walk), then times the `kviz analyze`
-command as a user runs it (a new process: imports included) and the analysis alone in-process.
+command as a user runs it (a new process: imports included; best of two) beside the analysis
+alone in-process (the baseline that shows what the imports cost), for 6 sensors over 10, 20
+and 40 s and for 2, 4, 6, 8 and 12 sensors over 10 s. Growth is judged on the in-process
+time: a straight line through the origin's neighbourhood, its worst point within 25 %.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.common import emit, report, target
 from gait.pipeline import AnalysisOptions, FusionMethod
 from kviz.analysis import analyse_recording
 from kviz.calibration_file import Calibration, SensorCalibration, write_calibration
@@ -27,8 +32,6 @@ from kviz.recording import Recording
 from kviz.sensor_writer import SensorRrdWriter
 from tests.synthetic_walk import walk
 from tests.test_pipeline import observe, pose
-
-KVIZ = Path(sys.executable).parent / "kviz"
 
 
 def build(session: Path, duration_s: float, n_sensors: int) -> Path:
@@ -53,11 +56,22 @@ def build(session: Path, duration_s: float, n_sensors: int) -> Path:
     return recording
 
 
-def time_command(recording: Path, fusion: str) -> float:
+def time_command(recording: Path, fusion: str) -> tuple[float, float]:
+    """(wall s, peak resident MiB) of `kviz analyze` in its own process."""
     start = time.perf_counter()
-    subprocess.run([str(KVIZ), "analyze", str(recording), "--fusion", fusion, "--force"],
-                   check=True, capture_output=True)
-    return time.perf_counter() - start
+    done = subprocess.run([sys.executable, "-c", MEASURED_RUN, "analyze", str(recording),
+                           "--fusion", fusion, "--force"],
+                          check=True, capture_output=True, text=True)
+    wall_s = time.perf_counter() - start
+    return wall_s, float(done.stderr.strip().splitlines()[-1]) / 1024
+
+
+# The kviz command line in a child that reports its own peak resident memory (KiB) last.
+MEASURED_RUN = ("import resource, sys\n"
+                "from kviz.cli import main\n"
+                "code = main(sys.argv[1:])\n"
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+                "sys.exit(code)")
 
 
 def time_in_process(recording: Path, fusion: str) -> float:
@@ -66,22 +80,59 @@ def time_in_process(recording: Path, fusion: str) -> float:
     return time.perf_counter() - start
 
 
+def measure(n_sensors: int, duration_s: float, fusion: str) -> dict:
+    with tempfile.TemporaryDirectory() as folder:
+        recording = build(Path(folder) / "session", duration_s, n_sensors)
+        commands = [time_command(recording, fusion) for _ in range(2)]
+        alone_s = min(time_in_process(recording, fusion) for _ in range(2))
+    wall_s = min(w for w, _ in commands)
+    return {"sensors": n_sensors, "walk s": duration_s, "fusion": fusion,
+            "kviz analyze wall s": wall_s, "x realtime": duration_s / wall_s,
+            "analysis only s": alone_s, "analysis s per walk s": alone_s / duration_s,
+            "peak MiB": max(m for _, m in commands)}
+
+
+def worst_departure_from_line(xs: list[float], ys: list[float]) -> float:
+    """The largest relative distance of a point from the least-squares line through all."""
+    slope, intercept = np.polyfit(xs, ys, 1)
+    return max(abs(y - (slope * x + intercept)) / y for x, y in zip(xs, ys, strict=True))
+
+
+def targets(rows: list[dict]) -> list[dict]:
+    six_10 = next(r for r in rows if r["sensors"] == 6 and r["walk s"] == 10
+                  and r["fusion"] == "robust")
+    found = [target("10-s six-sensor walk, kviz analyze (robust)", "<= 2 s wall",
+                    f"{six_10['kviz analyze wall s']:.2f} s",
+                    six_10["kviz analyze wall s"] <= 2.0,
+                    "the command's start-up (imports of rerun, numpy, scipy) dominates; see "
+                    "the in-process column")]
+    for axis, fixed_key, fixed in (("walk s", "sensors", 6), ("sensors", "walk s", 10)):
+        line = [r for r in rows if r[fixed_key] == fixed and r["fusion"] == "robust"]
+        if len(line) >= 3:
+            departure = worst_departure_from_line([r[axis] for r in line],
+                                                  [r["analysis only s"] for r in line])
+            found.append(target(f"growth with {axis} (in-process, robust)",
+                                "linear (worst point within 25 % of a line)",
+                                f"worst point {departure:.0%} off", departure <= 0.25,
+                                "superlinear"))
+    return found
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--durations", type=float, nargs="+", default=[10, 20, 40])
-    parser.add_argument("--sensors", type=int, nargs="+", default=[6])
+    parser.add_argument("--quick", action="store_true", help="10 and 20 s, 2 and 6 sensors")
+    parser.add_argument("--json", metavar="PATH")
     args = parser.parse_args()
-    print("| sensors | walk s | fusion | kviz analyze wall s | x realtime | analysis only s |")
-    print("|---|---|---|---|---|---|")
-    for n_sensors in args.sensors:
-        for duration_s in args.durations:
-            with tempfile.TemporaryDirectory() as folder:
-                recording = build(Path(folder) / "session", duration_s, n_sensors)
-                for fusion in ("paper", "robust"):
-                    wall = min(time_command(recording, fusion) for _ in range(2))
-                    alone = min(time_in_process(recording, fusion) for _ in range(2))
-                    print(f"| {n_sensors} | {duration_s:.0f} | {fusion} | {wall:.2f} | "
-                          f"{duration_s / wall:.1f} | {alone:.2f} |")
+    durations = [10, 20] if args.quick else [10, 20, 40]
+    sensor_counts = [2, 6] if args.quick else [2, 4, 6, 8, 12]
+    cases = [(6, d, f) for d in durations for f in ("paper", "robust")]
+    cases += [(n, 10, "robust") for n in sensor_counts if n != 6]
+    rows = [measure(*case) for case in cases]
+    rows.sort(key=lambda r: (r["fusion"], r["sensors"], r["walk s"]))
+    emit(report("analyze_speed", "Analysis: kviz analyze against walk duration and sensors",
+                list(rows[0]), rows, targets(rows),
+                ["wall: a new process as a user runs it, best of two; analysis only: "
+                 "in-process, best of two; peak: the command's resident memory"]), args.json)
 
 
 if __name__ == "__main__":

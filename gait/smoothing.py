@@ -9,7 +9,8 @@ Movement), kept well below the 15 Hz Nyquist limit of a 30 Hz Kinect.
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
+
+from gait.butterworth import butter_lowpass_sos, sosfiltfilt
 
 CUTOFF_HZ = 6.0
 ORDER = 2
@@ -30,7 +31,7 @@ def lowpass(series: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ,
     series = np.asarray(series, dtype=np.float64)
     if cutoff_hz >= rate_hz / 2:
         raise ValueError(f"cut-off {cutoff_hz} Hz must be below half the rate {rate_hz} Hz")
-    sos = butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
+    sos = butter_lowpass_sos(order, cutoff_hz, rate_hz)
     flat = series.reshape(series.shape[0], -1)
     out = flat.copy()
     finite = np.isfinite(flat)
@@ -43,5 +44,5 @@ def lowpass(series: np.ndarray, rate_hz: float, cutoff_hz: float = CUTOFF_HZ,
             if stop - start >= MIN_RUN_SAMPLES:
                 run = flat[start:stop][:, columns]
                 out[start:stop, columns] = sosfiltfilt(
-                    sos, run, axis=0, padlen=min(3 * (2 * order + 1), stop - start - 1))
+                    sos, run, padlen=min(3 * (2 * order + 1), stop - start - 1))
     return out.reshape(series.shape)

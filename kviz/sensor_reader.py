@@ -10,12 +10,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 import pyarrow as pa
 
-from calib.corners3d import SensorCameras
 from kviz import layout
 from kviz.errors import file_error
 from kviz.rrd_files import OpenedRrd, list_lengths, open_rrd, timestamps_s
@@ -28,6 +28,9 @@ from kviz.vocabulary import (
     is_sensor_id,
     sorted_sensor_ids,
 )
+
+if TYPE_CHECKING:  # calib.corners3d brings scipy.spatial: only calibration needs it
+    from calib.corners3d import SensorCameras
 
 _SENSOR_STREAM_SUFFIXES = ("/skeleton", "/depth", "/color", "/depth/body_index")
 
@@ -152,6 +155,8 @@ class SensorRrd:
         sensor_from_color = np.eye(4)
         sensor_from_color[:3, 3] = (COLOR_OFFSET_FROM_DEPTH_M if offset is None
                                     else np.asarray(offset, dtype=np.float64))
+        from calib.corners3d import SensorCameras
+
         return SensorCameras(depth=depth, color=color, sensor_from_color=sensor_from_color)
 
     def _static_intrinsics(self, entity: str, default: CameraIntrinsics) -> CameraIntrinsics:
