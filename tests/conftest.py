@@ -43,12 +43,22 @@ def imported_walk(gist_walk, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def demo_session(tmp_path_factory) -> Path:
-    """`kviz demo` once per test session (about 30 s): the simulated avenue session,
-    calibrated, its walk analysed. Read-only for tests."""
-    from kviz.sim_demo import DEMO_PROJECT, DEMO_SESSION, DEMO_SUBJECT, run_sim_demo
-    from kviz.store import session_dir
+def demo_run(tmp_path_factory):
+    """`kviz demo` once per test session as a user runs it (about 30 s): the simulated avenue
+    session, calibrated, its walk analysed. (data root, the command's stdout); read-only."""
+    import subprocess
+    import sys
 
     root = tmp_path_factory.mktemp("demo")
-    run_sim_demo(root, open_viewer=False)
-    return session_dir(root, DEMO_PROJECT, DEMO_SUBJECT, DEMO_SESSION)
+    done = subprocess.run([sys.executable, "-m", "kviz.cli", "demo", "--root", str(root),
+                           "--no-viewer"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return root, done.stdout
+
+
+@pytest.fixture(scope="session")
+def demo_session(demo_run) -> Path:
+    from kviz.sim_demo import DEMO_PROJECT, DEMO_SESSION, DEMO_SUBJECT
+    from kviz.store import session_dir
+
+    return session_dir(demo_run[0], DEMO_PROJECT, DEMO_SUBJECT, DEMO_SESSION)

@@ -118,14 +118,13 @@ def test_demo_imports_once_and_reports(tmp_path, gist_walk):
 
 
 @pytest.mark.slow
-def test_demo_simulates_calibrates_analyses_and_compares_once(tmp_path):
+def test_demo_simulates_calibrates_analyses_and_compares_once(demo_run):
     from gait.step_matching import match_steps, timed_steps
     from kviz.steps_csv import read_steps_csv
 
-    first = run("demo", "--root", tmp_path)
-    assert first.returncode == 0, first.stderr
-    assert "kviz against the simulated VICON reference" in first.stdout
-    session = tmp_path / "demo" / "S01" / "avenue"
+    root, stdout = demo_run
+    assert "kviz against the simulated VICON reference" in stdout
+    session = root / "demo" / "S01" / "avenue"
     walk = session / "S01-walk01"
     for path in (session / "calibration" / "calibration.toml",
                  session / "calibration" / "calibration.rrd",
@@ -140,9 +139,9 @@ def test_demo_simulates_calibrates_analyses_and_compares_once(tmp_path):
     for pair in matching.pairs:
         assert abs(pair.a.parameters["step_length_m"]
                    - pair.b.parameters["step_length_m"]) < 0.06
-    again = run("demo", "--root", tmp_path)
+    again = run("demo", "--root", root, "--no-viewer")
     assert again.returncode == 0 and "reusing it" in again.stdout
-    assert len(list(tmp_path.rglob("manifest.json"))) == 1
+    assert len(list(root.rglob("manifest.json"))) == 1
 
 
 def test_view_and_screenshot_pick_the_files_of_a_recording_or_session(tmp_path):
