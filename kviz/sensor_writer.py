@@ -262,13 +262,14 @@ def warm_up_logging() -> None:
     start, not when a recording begins, where sixteen clients doing it at once on two cores
     stalled their sensors for seconds (bench/capture_clients.py)."""
     rec = rr.RecordingStream(layout.APPLICATION_ID)
-    rec.memory_recording()
+    memory = rec.memory_recording()
     rec.send_columns(
         "warm_up", indexes=[rr.TimeColumn(layout.CAPTURE_TIME, timestamp=np.array([0.0]))],
         columns=[*rr.Points3D.columns(positions=np.zeros((1, 3))),
                  *rr.AnyValues.columns(**{layout.TRACKING_STATE: np.zeros(1, np.uint8)})])
     rec.set_time(layout.CAPTURE_TIME, timestamp=0.0)
     rec.log("warm_up", rr.DepthImage(np.zeros((2, 2), np.uint16), meter=1000.0))
+    memory.drain_as_bytes()  # taken, so that the sink has nothing to warn about dropping
     rec.disconnect()
 
 
