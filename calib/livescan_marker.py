@@ -105,6 +105,8 @@ class LiveScanDetector:
         for method in self.thresholds:
             dark = self._binarise(grey_u8, method)
             for polygon in banner_candidates(dark, self.min_area_px, self.approx_factor):
+                if _read_already(results, polygon):
+                    continue  # an earlier threshold decoded this banner: fit it once
                 result = self._read_candidate(grey, polygon)
                 _merge(results, result)
         detections = [r for r in results if isinstance(r, MarkerDetection)]
@@ -160,6 +162,13 @@ class LiveScanDetector:
             return RejectedCandidate(corners, f"{reason}; mirrored it reads {mirrored_id}, but "
                                               f"cell {int(margins.argmin())} is ambiguous")
         return MarkerDetection(mirrored_id, corners, "livescan3d", mirrored=True)
+
+
+def _read_already(results: list, polygon: np.ndarray) -> bool:
+    """A banner an earlier threshold found and decoded: fitting its corners again (half of a
+    frame's detection time, bench/calibration_speed.py) would rarely change them."""
+    return any(isinstance(r, MarkerDetection) and _overlap(r.corners_px, polygon.astype(float))
+               for r in results)
 
 
 def _merge(results: list, result) -> None:
