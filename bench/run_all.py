@@ -58,6 +58,17 @@ def run_one(name: str, script: str, arguments: list[str]) -> dict:
     return result
 
 
+def last_result(name: str) -> dict | None:
+    path = RESULTS / f"{name}.json"
+    if not path.is_file():
+        return None
+    result = json.loads(path.read_text())
+    if name == "capture_clients":
+        result = capture_clients_report(result)
+    result.setdefault("notes", []).append("from an earlier run (not rerun with --only)")
+    return result
+
+
 def capture_clients_report(raw: dict) -> dict:
     """bench/capture_clients.py's own JSON as a common report."""
     wanted = raw["targets"]
@@ -91,7 +102,8 @@ def capture_clients_report(raw: dict) -> dict:
                       "delays (0-0.5 s)"]}
 
 
-def write_summary(results: list[dict], total_s: float, quick: bool) -> Path:
+def write_summary(results: list[dict], total_s: float, quick: bool,
+                  only: list[str] | None = None) -> Path:
     here = machine()
     targets = [t for r in results for t in r["targets"]]
     missed = [t for t in targets if not t["met"]]
@@ -99,7 +111,8 @@ def write_summary(results: list[dict], total_s: float, quick: bool) -> Path:
              f"Run {datetime.now(UTC):%Y-%m-%d %H:%M} UTC on {here['host']}: {here['cpu']}, "
              f"{here['cores']} cores, {here['memory_gib']} GiB, {here['system']}, Python "
              f"{here['python']}; {'quick' if quick else 'full'} run, {total_s / 60:.1f} min "
-             "(`make bench`).", "",
+             + (f"(rerun: {', '.join(only)}; the others from their last run)." if only
+                else "(`make bench`)."), "",
              f"Targets met: {len(targets) - len(missed)} of {len(targets)}."]
     lines += [f"- missed: {t['what']}: wanted {t['target']}, measured {t['measured']} "
               f"({t['why']})" for t in missed]
@@ -124,11 +137,14 @@ def main() -> None:
     results = []
     for name, script, full, quick in BENCHMARKS:
         if args.only and name not in args.only:
+            earlier = last_result(name)  # results.md stays whole: the last run of the rest
+            if earlier is not None:
+                results.append(earlier)
             continue
         print(f"{name} ...", flush=True)
         results.append(run_one(name, script, quick if args.quick else full))
         print(markdown(results[-1]), flush=True)
-    path = write_summary(results, time.perf_counter() - start, args.quick)
+    path = write_summary(results, time.perf_counter() - start, args.quick, args.only)
     print(f"wrote {path} and {path.with_suffix('.json')}")
 
 
