@@ -104,6 +104,8 @@ def _add_record(commands) -> None:
                         help="fetch: which recording")
     record.add_argument("--key", type=Path, metavar="FILE.key_secret")
     record.add_argument("--server-key", type=Path, metavar="FILE.key")
+    record.add_argument("--timeout-s", type=float, default=60.0,
+                        help="how long to wait for the server's answer (default 60)")
     record.add_argument("--json", action="store_true")
     record.set_defaults(run=_run_record)
 
@@ -201,7 +203,7 @@ def _run_record(args) -> int:
         if not args.recording:
             raise KvizError("kviz record fetch needs --recording PROJECT/SUBJECT/SESSION/NAME")
         arguments = {"recording": args.recording}
-    with ControlClient(args.control, args.key, args.server_key) as control:
+    with ControlClient(args.control, args.key, args.server_key, args.timeout_s) as control:
         result = control.call(args.action, **arguments)
     print(json.dumps(result, indent=2) if args.json else _summary(args.action, result))
     return 0

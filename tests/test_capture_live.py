@@ -4,6 +4,7 @@ clock offsets per sensor."""
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 
@@ -163,6 +164,55 @@ def test_a_trusted_clock_is_only_monitored_and_warned_about(tmp_path):
         off_ms = float(warning.split("off by ")[1].split(" ms")[0])
         assert abs(off_ms - 5.0) < 0.5
         assert client._to_server_s(123.0) == 123.0  # not corrected
+    finally:
+        stop.set()
+        for thread in threads:
+            thread.join(timeout=10)
+
+
+@pytest.mark.slow
+def test_the_record_and_keys_commands(tmp_path, capsys):
+    """`kviz keys`, then `kviz record` against a running server, as a user types them."""
+    from kviz.cli import main
+
+    assert main(["keys", str(tmp_path / "keys"), "--clients", "K1", "control"]) == 0
+    for name in ("server.key", "server.key_secret", "clients/K1.key", "clients/control.key",
+                 "clients-secret/K1.key_secret", "clients-secret/control.key_secret"):
+        assert (tmp_path / "keys" / name).is_file(), name
+    capsys.readouterr()
+    # no server there: a one-line error, exit 2
+    code = main(["record", "status", "--control", f"tcp://127.0.0.1:{free_port()}",
+                 "--timeout-s", "1"])
+    assert code == 2 and "no answer from a kviz server" in capsys.readouterr().err
+
+    port, control_port = free_port(), free_port()
+    server = CaptureServer(ServerConfig(store=tmp_path / "server", port=port,
+                                        control_port=control_port), log=lambda _text: None)
+    clock = VirtualClock(0.1, 5.0)
+    client = CaptureClient(SimSensor("K1", clock=clock), clock,
+                           ClientConfig(server=f"tcp://127.0.0.1:{port}",
+                                        store=tmp_path / "client"))
+    stop = threading.Event()
+    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
+               threading.Thread(target=client.run, args=(stop,), daemon=True)]
+    for thread in threads:
+        thread.start()
+    control = ["--control", f"tcp://127.0.0.1:{control_port}"]
+    try:
+        wait_for(lambda: server.status()["clients"].get("K1", {}).get("clock") or None, 30,
+                 "K1 synchronised")
+        assert main(["record", "start", *control, "--subject", "John Smith"]) == 2
+        assert "not a pseudonym" in capsys.readouterr().err
+        assert main(["record", "start", *control, "--subject", "S07", "--name", "w1"]) == 0
+        assert "recording capture/S07/session/w1 on K1" in capsys.readouterr().out
+        time.sleep(1.0)
+        assert main(["record", "stop", *control]) == 0
+        assert "K1:" in capsys.readouterr().out
+        assert main(["record", "fetch", *control, "--recording", "capture/S07/session/w1"]) == 0
+        assert "complete" in capsys.readouterr().out
+        assert main(["record", "list", *control, "--json"]) == 0
+        listing = json.loads(capsys.readouterr().out)
+        assert [r["recording"] for r in listing["recordings"]] == ["capture/S07/session/w1"]
     finally:
         stop.set()
         for thread in threads:
