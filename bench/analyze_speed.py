@@ -151,9 +151,9 @@ def main() -> None:
                  "in-process, best of two; peak: the command's resident memory",
                  "durations: every sensor sees the whole walk; sensors: rows of two along the "
                  f"walk {ROW_SPACING_M} m apart, each seeing the walker within "
-                 f"{SEEN_HALF_WIDTH_M} m (neighbours share steps); with every sensor seeing "
-                 "everything the residual clock offsets are estimated for every pair, "
-                 "quadratic in sensors (12 sensors: 66 pairs, 0.9 s)"]), args.json)
+                 f"{SEEN_HALF_WIDTH_M} m (neighbours share steps); where every sensor sees "
+                 "everything, each sensor's residual clock offset is estimated against its "
+                 "four best-overlapping partners (12 sensors: 0.7 s in-process)"]), args.json)
 
 
 if __name__ == "__main__":

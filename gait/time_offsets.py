@@ -32,7 +32,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from itertools import combinations
 
 import networkx as nx
 import numpy as np
@@ -175,7 +174,7 @@ class SensorOffsets:
             raise ValueError(f"{len(sensor_ids)} sensor ids, {len(times_s)} time arrays and "
                              f"{len(positions_m)} joint arrays: one of each per sensor")
         self.sensor_ids_ = tuple(sensor_ids)
-        index_pairs = list(combinations(range(len(sensor_ids)), 2))
+        index_pairs = best_overlapping_pairs(times_s, positions_m)
         self.pairs_ = tuple(
             estimate_pair_offset(
                 times_s[i], positions_m[i], times_s[j], positions_m[j], frame,
@@ -195,6 +194,40 @@ class SensorOffsets:
 
     def offset_s(self, sensor_id: str) -> float:
         return float(self.offsets_s_[self.sensor_ids_.index(sensor_id)])
+
+
+# Each sensor is paired with its best-overlapping partners only: on an avenue a sensor shares
+# steps with two or three neighbours anyway, and where every sensor sees everything (all
+# pairs would be n(n-1)/2 correlations, 66 for 12 sensors) four partners still tie the offsets
+# together with redundancy, and the work grows linearly (bench/analyze_speed.py).
+PARTNERS_PER_SENSOR = 4
+
+
+def best_overlapping_pairs(times_s: Sequence[np.ndarray], positions_m: Sequence[np.ndarray],
+                           partners: int = PARTNERS_PER_SENSOR) -> list[tuple[int, int]]:
+    """(i, j) index pairs, i < j, sorted: the union of every sensor's `partners` partners with
+    the longest shared span of frames that hold joints (pairs sharing nothing are kept when a
+    sensor has fewer partners than that; their estimate says so)."""
+    spans = [_seen_span_s(t, p) for t, p in zip(times_s, positions_m, strict=True)]
+    n = len(spans)
+    chosen = set()
+    for i in range(n):
+        shared = sorted(((_shared_s(spans[i], spans[j]), j) for j in range(n) if j != i),
+                        reverse=True)
+        chosen |= {(min(i, j), max(i, j)) for _, j in shared[:partners]}
+    return sorted(chosen)
+
+
+def _seen_span_s(times_s: np.ndarray, positions_m: np.ndarray) -> tuple[float, float]:
+    seen = np.isfinite(positions_m).any(axis=(1, 2)) if len(times_s) else np.zeros(0, bool)
+    if not seen.any():
+        return (np.nan, np.nan)
+    return float(np.asarray(times_s)[seen].min()), float(np.asarray(times_s)[seen].max())
+
+
+def _shared_s(a: tuple[float, float], b: tuple[float, float]) -> float:
+    shared = min(a[1], b[1]) - max(a[0], b[0])
+    return float(shared) if np.isfinite(shared) else -np.inf
 
 
 def combine_pair_offsets(
