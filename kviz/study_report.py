@@ -170,6 +170,21 @@ def write_study_rrd(result: StudyResult, path: Path, plots: list[Path]) -> Path:
     return path
 
 
+def point_subjects(matching, level, n_points: int) -> list[str]:
+    """The subject of each of level_values' points: a step's at L and R, and at the average
+    levels (one point per subject, sorted, as level_values groups them)."""
+    from gait.step_matching import SIDE_LEVELS
+
+    pairs = matching.pairs
+    for side, (step_level, average_level) in SIDE_LEVELS.items():
+        if level is step_level:
+            return [p.subject or "?" for p in pairs if p.a.side is side]
+        if level is average_level:
+            pairs = [p for p in pairs if p.a.side is side]
+    subjects = [s or "?" for s in sorted({p.subject for p in pairs})]
+    return subjects if len(subjects) == n_points else ["all"] * n_points
+
+
 def bland_altman_plots(variant_result: VariantResult, folder: Path) -> list[Path]:
     import matplotlib
 
@@ -182,15 +197,20 @@ def bland_altman_plots(variant_result: VariantResult, folder: Path) -> list[Path
     for parameter in ("step_length_m", "step_width_m", "step_time_s", "stride_length_m"):
         unit, factor = paper_units(parameter)
         for level, (a, b) in level_values(variant_result.matching, parameter).items():
-            use = [(x, y) for x, y in zip(a, b, strict=True)
+            subjects = point_subjects(variant_result.matching, level, len(a))
+            use = [(x, y, who) for x, y, who in zip(a, b, subjects, strict=True)
                    if math.isfinite(x) and math.isfinite(y)]
             if len(use) < 3:
                 continue
             found = variant_result.agreement[parameter][level]
-            means = [factor * (x + y) / 2 for x, y in use]
-            differences = [factor * (x - y) for x, y in use]
             figure, axes = plt.subplots(figsize=(5, 3.6), dpi=100)
-            axes.scatter(means, differences, s=8, alpha=0.6)
+            # one colour per subject: whose steps sit apart (a subject-specific bias) shows
+            for who in dict.fromkeys(w for _, _, w in use):
+                mine = [(x, y) for x, y, w in use if w == who]
+                axes.scatter([factor * (x + y) / 2 for x, y in mine],
+                             [factor * (x - y) for x, y in mine], s=8, alpha=0.7, label=who)
+            if len({w for _, _, w in use}) <= 12:
+                axes.legend(fontsize=6, ncol=2, loc="upper right", markerscale=1.5)
             bias, rpc = factor * found.bias, factor * found.rpc
             for y, style in ((bias, "-"), (bias + rpc, "--"), (bias - rpc, "--")):
                 axes.axhline(y, linestyle=style, color="k", linewidth=0.8)
