@@ -5,7 +5,6 @@ clock offsets per sensor."""
 from __future__ import annotations
 
 import json
-import threading
 import time
 
 import numpy as np
@@ -20,6 +19,7 @@ from capture.virtual_clock import VirtualClock
 from kviz import layout
 from kviz.headless_viewer import free_port
 from kviz.rrd_files import open_rrd
+from tests.capture_threads import running, wait_synchronised
 from tests.waiting import wait_for
 
 
@@ -42,23 +42,15 @@ def test_the_live_view_shows_every_client(tmp_path):
     server = CaptureServer(ServerConfig(store=tmp_path / "server", port=port,
                                         control_port=free_port(), live=str(live)),
                            log=lambda _text: None)
-    stop = threading.Event()
-    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True)]
+    clients = []
     for sensor_id, offset_s in (("K1", 0.4), ("K2", -0.7)):
         clock = VirtualClock(offset_s, 20.0)
-        client = CaptureClient(SimSensor(sensor_id, Streams.ALL, clock), clock,
-                               ClientConfig(server=f"tcp://127.0.0.1:{port}",
-                                            store=tmp_path / sensor_id, live_every=2))
-        threads.append(threading.Thread(target=client.run, args=(stop,), daemon=True))
-    for thread in threads:
-        thread.start()
-    try:
+        clients.append(CaptureClient(SimSensor(sensor_id, Streams.ALL, clock), clock,
+                                     ClientConfig(server=f"tcp://127.0.0.1:{port}",
+                                                  store=tmp_path / sensor_id, live_every=2)))
+    with running(server, *clients):
         wait_for(lambda: len(server.connected()) == 2 or None, 30, "both clients joined")
         time.sleep(3.0)
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
     entities = open_rrd(live).entity_paths()
     for sensor_id in ("K1", "K2"):
         for entity in (layout.sensor_skeleton(sensor_id), layout.sensor_depth(sensor_id),
@@ -101,23 +93,12 @@ def test_a_replayed_gist_sensor_records_its_own_frames(tmp_path, gist_walk):
     client = CaptureClient(ReplaySensor(source, "K1", wall_clock=clock.now_s), clock,
                            ClientConfig(server=f"tcp://127.0.0.1:{port}",
                                         store=tmp_path / "client"))
-    stop = threading.Event()
-    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
-               threading.Thread(target=client.run, args=(stop,), daemon=True)]
-    for thread in threads:
-        thread.start()
-    try:
-        with ControlClient(f"tcp://127.0.0.1:{control_port}") as control:
-            wait_for(lambda: server.status()["clients"].get("K1", {}).get("clock") or None, 30,
-                     "K1 synchronised")
-            started = control.call("start", project="p", subject="S01", session="s", name="w")
-            time.sleep(1.5)
-            control.call("stop")
-            assert control.call("fetch", recording=started["recording"])["state"] == "complete"
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
+    with running(server, client), ControlClient(f"tcp://127.0.0.1:{control_port}") as control:
+        wait_synchronised(server)
+        started = control.call("start", project="p", subject="S01", session="s", name="w")
+        time.sleep(1.5)
+        control.call("stop")
+        assert control.call("fetch", recording=started["recording"])["state"] == "complete"
     recorded = SensorRrd(tmp_path / "server" / started["recording"] / "K1.rrd").skeletons()
     assert recorded.n_frames > 20
     # the recorded frames are consecutive rows of the file, spaced as the file's times are
@@ -152,22 +133,13 @@ def test_a_trusted_clock_is_only_monitored_and_warned_about(tmp_path):
     client = CaptureClient(SimSensor("K1", clock=clock), clock,
                            ClientConfig(server=f"tcp://127.0.0.1:{port}",
                                         store=tmp_path / "client", trust_clock=True))
-    stop = threading.Event()
-    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
-               threading.Thread(target=client.run, args=(stop,), daemon=True)]
-    for thread in threads:
-        thread.start()
-    try:
+    with running(server, client):
         warning = wait_for(lambda: next((line for line in logged
                                          if "trusted clock off by" in line), None),
                            30, "the warning")
         off_ms = float(warning.split("off by ")[1].split(" ms")[0])
         assert abs(off_ms - 5.0) < 0.5
         assert client._to_server_s(123.0) == 123.0  # not corrected
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
 
 
 @pytest.mark.slow
@@ -192,15 +164,9 @@ def test_the_record_and_keys_commands(tmp_path, capsys):
     client = CaptureClient(SimSensor("K1", clock=clock), clock,
                            ClientConfig(server=f"tcp://127.0.0.1:{port}",
                                         store=tmp_path / "client"))
-    stop = threading.Event()
-    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
-               threading.Thread(target=client.run, args=(stop,), daemon=True)]
-    for thread in threads:
-        thread.start()
     control = ["--control", f"tcp://127.0.0.1:{control_port}"]
-    try:
-        wait_for(lambda: server.status()["clients"].get("K1", {}).get("clock") or None, 30,
-                 "K1 synchronised")
+    with running(server, client):
+        wait_synchronised(server)
         assert main(["record", "start", *control, "--subject", "John Smith"]) == 2
         assert "not a pseudonym" in capsys.readouterr().err
         assert main(["record", "start", *control, "--subject", "S07", "--name", "w1"]) == 0
@@ -213,7 +179,3 @@ def test_the_record_and_keys_commands(tmp_path, capsys):
         assert main(["record", "list", *control, "--json"]) == 0
         listing = json.loads(capsys.readouterr().out)
         assert [r["recording"] for r in listing["recordings"]] == ["capture/S07/session/w1"]
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)

@@ -6,7 +6,6 @@ reader can be wrapped."""
 
 from __future__ import annotations
 
-import threading
 import time
 
 import pytest
@@ -21,7 +20,7 @@ from capture.transfer import CHUNK_BYTES, TransferRefused
 from capture.virtual_clock import VirtualClock
 from kviz.headless_viewer import free_port
 from kviz.manifest import read_manifest, verify_files
-from tests.waiting import wait_for
+from tests.capture_threads import running, wait_synchronised
 
 pytestmark = pytest.mark.slow
 
@@ -34,15 +33,9 @@ def test_a_flipped_byte_is_refetched_and_a_cut_transfer_resumes(tmp_path, monkey
     client = CaptureClient(SimSensor("K1", Streams.ALL, clock), clock,
                            ClientConfig(server=f"tcp://127.0.0.1:{port}",
                                         store=tmp_path / "client", live_every=0))
-    stop = threading.Event()
-    threads = [threading.Thread(target=server.run, args=(stop,), daemon=True),
-               threading.Thread(target=client.run, args=(stop,), daemon=True)]
-    for thread in threads:
-        thread.start()
-    try:
+    with running(server, client):
         control = ControlClient(f"tcp://127.0.0.1:{control_port}", timeout_s=60)
-        wait_for(lambda: server.status()["clients"].get("K1", {}).get("clock") or None, 30,
-                 "K1 synchronised")
+        wait_synchronised(server)
         started = control.call("start", project="p", subject="S01", session="s", name="w")
         time.sleep(1.5)
         control.call("stop")
@@ -91,7 +84,3 @@ def test_a_flipped_byte_is_refetched_and_a_cut_transfer_resumes(tmp_path, monkey
         assert listing[started["recording"]]["state"] == "complete"
         assert listing[started["recording"]]["on_clients"] == ["K1"]
         control.close()
-    finally:
-        stop.set()
-        for thread in threads:
-            thread.join(timeout=10)
