@@ -22,7 +22,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import signal
 import socket
 import subprocess
@@ -36,10 +35,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench.common import machine
 
-# The kviz modules are imported where they are used: this script is also a client process,
-# which must load no more than `kviz client` does (what a client has loaded before the start
-# command changes how it copes with that moment).
+# The kviz modules are imported where they are used: the measurement starts clients while
+# this process stays light.
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS_FILE = REPO / "bench" / "results" / "capture_clients.json"
@@ -389,18 +388,6 @@ def run_clients(n_clients: int, seconds: float, seed: int) -> dict:
 
 
 # --- the report -----------------------------------------------------------------------------
-
-def machine() -> dict:
-    model = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {"host": platform.node(), "cpu": model, "cores": os.cpu_count(),
-            "system": platform.platform(), "python": platform.python_version()}
 
 
 def ms(value: float | None, digits: int = 1) -> str:

@@ -15,7 +15,6 @@ The client's store (`--store`) mirrors the server's layout: <recording>/<sensor>
 from __future__ import annotations
 
 import contextlib
-import math
 import queue
 import threading
 import time
@@ -32,6 +31,7 @@ from capture.live_view import shrink_images
 from capture.recorder import COMMIT_DELAY_S, Recorder, RingBuffer, read_status, salvage
 from capture.transfer import TransferRefused, describe_files, path_in_store, read_chunk
 from capture.virtual_clock import VirtualClock
+from kviz.json_values import json_safe
 from kviz.sensor_writer import warm_up_logging
 
 SYNC_INTERVAL_S = 0.1
@@ -282,7 +282,7 @@ class CaptureClient:
                                          sha256=digest))
 
     def _send(self, kind: str, **fields) -> None:
-        self._outbox.put(protocol.encode(kind, **_json_safe(fields)))
+        self._outbox.put(protocol.encode(kind, **json_safe(fields)))
 
     def _flush_outbox(self, socket) -> None:
         """Sends what is queued without ever blocking (a DEALER with no server to talk to
@@ -342,8 +342,3 @@ def salvage_unfinished(store: Path, sensor_id: str) -> list:
                                             rrd.with_name(rrd.name + ".unclosed").exists()):
             salvaged.append(salvage(rrd))
     return salvaged
-
-
-def _json_safe(fields: dict) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in fields.items()}
