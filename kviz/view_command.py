@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from kviz.errors import file_error
-from kviz.headless_viewer import rerun_binary
+from kviz.headless_viewer import RECORDING_MOMENT, rerun_binary
 from kviz.store import CALIBRATION_DIR
 
 WEB_PORT = 9090
@@ -51,9 +51,9 @@ def add_view_parsers(commands) -> None:
                             help="lay the viewer out with NAME.rbl from beside the files")
     screenshot.add_argument("--size", default="1600x1000", metavar="WxH",
                             help="window size in points (default 1600x1000)")
-    screenshot.add_argument("--at", type=float, metavar="FRACTION",
+    screenshot.add_argument("--at", type=float, default=RECORDING_MOMENT, metavar="FRACTION",
                             help="a walk: where along its capture_time to look, 0-1 "
-                            "(default 0.5)")
+                            f"(default {RECORDING_MOMENT})")
     screenshot.set_defaults(run=run_screenshot)
 
 
@@ -131,10 +131,7 @@ def run_screenshot(args) -> int:
     try:
         with headless_viewer(files, size=args.size) as viewer:
             viewer.wait_until_loaded()
-            if args.at is None:
-                viewer.show_recording_moment()
-            else:
-                viewer.show_recording_moment(args.at)
+            viewer.show_recording_moment(args.at)
             viewer.save_screenshot(out)
             views = viewer.views()
     except ViewerFailed as error:
