@@ -6,9 +6,11 @@ the first frame is asked for; no frame is dropped, so a consumer that falls behi
 late frames back to back. With `loop`, the take starts over one frame period after its last
 frame, for as long as the replay runs.
 
-`device_time_s` of a replayed frame is this machine's wall clock (`time.time()`) at the moment
-the frame is yielded, not the time in the file: a replay stands in for a sensor computer whose
-clock the capture client synchronises, so its stamps must be on a live clock.
+`device_time_s` of a replayed frame is this machine's wall clock (`time.time()`) at the instant
+the frame was due, not the time in the file: a replay stands in for a sensor computer whose
+clock the capture client synchronises, so its stamps must be on a live clock. Like a real
+sensor's exposure stamp, it does not move when the consumer is late: the wall clock read at
+yield is put back by how late the frame is, so the stamps are spaced as the file's times are.
 
 Frames of an `.rrd`: its skeleton frames; with Streams.ALL also its depth, body-index and colour
 frames, each matched to the frame nearest in time (within half a frame period); image
@@ -124,9 +126,11 @@ class ReplaySensor:
         lap = 0
         while True:
             for k in range(take.n_frames):
-                if not self._wait_until_due(start_s, lap * lap_s + float(offsets_s[k])):
+                due_s = start_s + lap * lap_s + float(offsets_s[k])
+                if not self._wait_until(due_s):
                     return
-                yield take.frame(k, self._wall_clock())
+                late_s = self._clock() - due_s
+                yield take.frame(k, self._wall_clock() - late_s)
             if not self.loop:
                 return
             lap += 1
@@ -134,9 +138,9 @@ class ReplaySensor:
     def close(self) -> None:
         self._closed.set()
 
-    def _wait_until_due(self, start_s: float, offset_s: float) -> bool:
-        """Waits until `clock() - start_s >= offset_s`; False if closed first."""
-        due_s = start_s + offset_s  # one absolute instant: sleeping the difference reaches it
+    def _wait_until(self, due_s: float) -> bool:
+        """Waits until `clock() >= due_s` (one absolute instant, so that sleeping the
+        difference reaches it); False if closed first."""
         while not self._closed.is_set():
             remaining_s = due_s - self._clock()
             if remaining_s <= 0:

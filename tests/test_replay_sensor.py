@@ -88,11 +88,30 @@ def test_gist_frames_come_when_due_with_the_files_joints(gist_walk, advance_frac
     if advance_fraction == 1.0:
         np.testing.assert_allclose(elapsed_s, due_s, atol=1e-9)  # and not late
     assert max(fake.sleeps_s) <= MAX_SLEEP_S  # the long gap is waited in slices
-    for (elapsed, frame), expected_m in zip(frames, positions_m, strict=True):
-        assert frame.device_time_s == pytest.approx(WALL_EPOCH_S + 500.0 + elapsed)
+    for (_, frame), frame_due_s, expected_m in zip(frames, due_s, positions_m, strict=True):
+        # stamped when due, as a sensor stamps its exposure, not when the sleep returned
+        assert frame.device_time_s == pytest.approx(WALL_EPOCH_S + 500.0 + frame_due_s)
         np.testing.assert_array_equal(frame.joints_m, expected_m)
         assert (frame.tracking_states == TrackingState.TRACKED).all()
         assert frame.depth_mm is None and frame.color_jpeg is None
+
+
+def test_a_late_consumer_gets_frames_stamped_when_they_were_due(gist_walk):
+    """A client busy for 0.2 s after every tenth frame gets the late frames back to back,
+    their stamps still spaced as the file's times are (the failure a loaded CI machine showed:
+    stamps taken at yield carried the scheduler's delays)."""
+    path = gist_file(gist_walk, 1)
+    times_s, _ = read_gist_independently(path)
+    fake = FakeClock()
+    stamps_s, yielded_at_s = [], []
+    for k, frame in enumerate(replay(path, fake).frames()):
+        stamps_s.append(frame.device_time_s)
+        yielded_at_s.append(fake.now_s)
+        if k % 10 == 9:
+            fake.now_s += 0.2
+    file_times_s = np.unwrap(times_s, period=60.0)
+    np.testing.assert_allclose(np.diff(stamps_s), np.diff(file_times_s), atol=1e-6)  # float64 at 1.8e9 s
+    assert np.ptp(np.asarray(yielded_at_s) - np.asarray(stamps_s)) > 0.1  # it was late
 
 
 def test_gist_missing_joints_are_not_tracked(gist_walk, tmp_path):
