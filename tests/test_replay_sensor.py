@@ -110,7 +110,8 @@ def test_a_late_consumer_gets_frames_stamped_when_they_were_due(gist_walk):
         if k % 10 == 9:
             fake.now_s += 0.2
     file_times_s = np.unwrap(times_s, period=60.0)
-    np.testing.assert_allclose(np.diff(stamps_s), np.diff(file_times_s), atol=1e-6)  # float64 at 1.8e9 s
+    # atol: float64 stamps near 1.8e9 s resolve about 2e-7 s
+    np.testing.assert_allclose(np.diff(stamps_s), np.diff(file_times_s), atol=1e-6)
     assert np.ptp(np.asarray(yielded_at_s) - np.asarray(stamps_s)) > 0.1  # it was late
 
 
