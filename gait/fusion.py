@@ -50,11 +50,13 @@ class RobustFusion:
     (S, F, 25) (zero where a sensor was absent or rejected) and rejected_ (S, F, 25)."""
 
     # distance_scale_m and far_leg_factor were chosen on simulated avenue walks (seed 11, ten
-    # subjects) and confirmed on others (seed 23): bench/sim_accuracy.py.
+    # subjects) and confirmed on others (seed 23): bench/sim_accuracy.py. Chosen again when the
+    # simulator's slow noise was refitted to GIST's foot placements (docs/simulator-kinect.md):
+    # with less noise along the walk, leaning on the nearest sensors cost more than it gained.
     def __init__(
         self,
-        distance_scale_m: float = 5.0,
-        far_leg_factor: float = 0.15,
+        distance_scale_m: float = 10.0,
+        far_leg_factor: float = 0.2,
         inferred_factor: float = 0.05,
         min_view_factor: float = 0.05,
         outlier_m: float = 0.10,

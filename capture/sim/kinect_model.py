@@ -56,15 +56,15 @@ class JointErrors:
 # Kinect's hips sit higher and wider than mocap hip joint centres, its knees on the front of
 # the knee, its feet toward the toes.
 DEFAULT_JOINT_ERRORS = {
-    "trunk": JointErrors(0.0012, 0.006, 0.03, (0.0, 0.0, 0.04)),
-    "head": JointErrors(0.0012, 0.006, 0.02, (0.02, 0.0, 0.0)),
-    "shoulder": JointErrors(0.002, 0.008, 0.03, (0.0, -0.02, 0.03)),
-    "arm": JointErrors(0.003, 0.012, 0.03, (0.0, 0.0, 0.0)),
-    "hand": JointErrors(0.005, 0.02, 0.03, (0.03, 0.0, 0.0)),
-    "hip": JointErrors(0.0012, 0.006, 0.05, (0.0, 0.03, 0.06)),
-    "knee": JointErrors(0.002, 0.008, 0.03, (0.04, 0.0, 0.0)),
-    "ankle": JointErrors(0.0015, 0.007, 0.02, (-0.01, 0.0, 0.02)),
-    "foot": JointErrors(0.003, 0.01, 0.02, (0.05, 0.0, -0.01)),
+    "trunk": JointErrors(0.001, 0.0065, 0.03, (0.0, 0.0, 0.04)),
+    "head": JointErrors(0.001, 0.0065, 0.02, (0.02, 0.0, 0.0)),
+    "shoulder": JointErrors(0.0017, 0.009, 0.03, (0.0, -0.02, 0.03)),
+    "arm": JointErrors(0.0025, 0.013, 0.03, (0.0, 0.0, 0.0)),
+    "hand": JointErrors(0.0043, 0.022, 0.03, (0.03, 0.0, 0.0)),
+    "hip": JointErrors(0.001, 0.0065, 0.05, (0.0, 0.03, 0.06)),
+    "knee": JointErrors(0.0017, 0.009, 0.03, (0.04, 0.0, 0.0)),
+    "ankle": JointErrors(0.0013, 0.0075, 0.02, (-0.01, 0.0, 0.02)),
+    "foot": JointErrors(0.0025, 0.011, 0.02, (0.05, 0.0, -0.01)),
 }
 _GROUP_OF = {"SPINE": "trunk", "NECK": "trunk", "HEAD": "head", "SHOULDER": "shoulder",
              "ELBOW": "arm", "WRIST": "arm", "HAND": "hand", "THUMB": "hand", "HIP": "hip",
@@ -105,9 +105,10 @@ class KinectParams:
     distance_exponent: float = 1.0  # (assumed) errors ~ distance^p (Corti et al. 2016: grows)
     view_angle_gain: float = 1.0  # (assumed) errors x (1 + gain sin(view angle)) (Wang 2015)
     far_side_gain: float = 2.0  # far-side joints x (1 + gain sin(view angle)) (GIST, tuned)
-    depth_noise_ratio: float = 2.0  # noise along the line of sight / across it (GIST: 2-4)
+    depth_noise_ratio: float = 2.0  # fast noise along the line of sight / across it (GIST)
+    slow_noise_ratio: float = 0.4  # the slow wander's (GIST, tuned: placements of a pair)
     tau_fast_s: float = 0.02  # (assumed) frame-to-frame jitter: nearly white at 30 Hz
-    tau_slow_s: float = 0.4  # (assumed) the fit wanders on the time scale of a step
+    tau_slow_s: float = 0.2  # GIST, tuned: the pair disagreement's correlation time
     joint_errors: dict[str, JointErrors] = field(default_factory=lambda: dict(
         DEFAULT_JOINT_ERRORS))
 
@@ -235,12 +236,11 @@ class KinectModel:
         offset = (offset_m[:, 0, None] * geometry.forward[:, None] + offset_m[:, 1, None]
                   * outward + offset_m[:, 2, None] * geometry.up[:, None])
         bias = -(bias_m * scale)[..., None] * sight
-        noise = scale[..., None] * (
-            fast_sd_m[:, None] * _ou(t, joints.shape, p.tau_fast_s, rng)
-            + slow_sd_m[:, None] * _ou(t, joints.shape, p.tau_slow_s, rng))
-        along = np.sum(noise * sight, axis=-1, keepdims=True)
-        noise += (p.depth_noise_ratio - 1.0) * along * sight
-        return offset + bias + noise
+        fast = _stretched(fast_sd_m[:, None] * _ou(t, joints.shape, p.tau_fast_s, rng), sight,
+                          p.depth_noise_ratio)
+        slow = _stretched(slow_sd_m[:, None] * _ou(t, joints.shape, p.tau_slow_s, rng), sight,
+                          p.slow_noise_ratio)
+        return offset + bias + scale[..., None] * (fast + slow)
 
     def _track_artefacts(self, t, track, positions, states, geometry, rng) -> None:
         """Merged legs at the start of a track, a leap of the legs at its end (in place)."""
@@ -287,6 +287,12 @@ def _view_geometry(joints: np.ndarray, up: np.ndarray) -> _ViewGeometry:
     far_side = np.clip(-JOINT_SIDE[None, :] * sin_signed[:, None], 0.0, 1.0)
     return _ViewGeometry(forward, left, np.broadcast_to(up, forward.shape),
                          np.abs(sin_signed), far_side)
+
+
+def _stretched(noise: np.ndarray, sight: np.ndarray, ratio: float) -> np.ndarray:
+    """(..., 3) noise with its component along the unit line of sight scaled by ratio."""
+    along = np.sum(noise * sight, axis=-1, keepdims=True)
+    return noise + (ratio - 1.0) * along * sight
 
 
 def _at(times_s: np.ndarray, values: np.ndarray, query_s: np.ndarray) -> np.ndarray:

@@ -45,7 +45,10 @@ from capture.sim.kinect_model import KinectModel, KinectParams
 from capture.sim.model import BodyMotion, look_at
 from capture.sim.scenario import RecordingsSpec, SubjectSpec, avenue_sensors, default_subjects
 from gait.artefacts import jump_artefacts, merged_legs
+from gait.extract import GaitExtractor
 from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, SensorSkeletons, analyse
+from gait.resample import resample, time_grid
+from gait.smoothing import lowpass
 from gait.time_offsets import estimate_pair_offset
 from gait.walking_frame import WalkingFrame, walking_frame
 from kviz.paper_tables import TABLE_2, TABLE_3, single_step_rpc
@@ -60,6 +63,8 @@ MAX_MATCH_GAP_S = 0.1  # b is interpolated at a's instants only between samples 
 FAR_DEPARTURE_M = 0.05  # the far-side ankle "astray": this far across the walking direction
 CROSSING_CLUSTER_S = 0.25  # sign flips this close are one crossing (or none, if even)
 ROUGHNESS_WINDOW = 9  # Savitzky-Golay window (frames, order 2) for the roughness
+PLACEMENT_MATCH_S = 0.15  # two sensors' placements of one foot: same side, this close
+PLACEMENT_MAX_GAP_S = 0.2  # a track is resampled onto 30 Hz across gaps up to this long
 
 
 @dataclass(frozen=True)
@@ -164,6 +169,11 @@ def figures(walks: list[list[Track]]) -> dict[str, float]:
                            ("pelvis rough", lambda t: Joint.SPINE_BASE)):
         out[name] = 1000 * float(np.nanmedian([roughness(t, joint_of(t)) for t in tracks]))
     out["hip spread"] = 100 * float(np.nanmedian([hip_spread(t) for t in tracks]))
+    placement = np.concatenate([placement_disagreement(a, b) for a, b in pairs]
+                               + [np.empty((0, 2))])
+    out["placement along"], out["placement across"] = 100 * np.std(placement, axis=0)
+    out["pelvis difference tau"] = float(np.nanmedian([difference_correlation_s(a, b)
+                                                       for a, b in pairs]))
     out["merged at entry"] = float(np.mean([merged_at_entry(t) for t in tracks]))
     out["leg jump at exit"] = float(np.mean([leg_jump_at_exit(t) for t in tracks]))
     out["track s"] = float(np.median([t.times_s[-1] - t.times_s[0] for t in tracks]))
@@ -231,6 +241,59 @@ def far_departure(a: Track, b: Track) -> float:
         return np.nan
     return float(np.mean(np.linalg.norm(across - np.median(across, axis=0), axis=1)
                          > FAR_DEPARTURE_M))
+
+
+def track_placements(track: Track, offset_s: float, frame: WalkingFrame) -> list:
+    """One sensor's foot placements (gait/steps.py's stance median) from its own track alone,
+    on the other sensor's clock (its stamps less offset_s)."""
+    times_s = track.times_s - offset_s
+    grid_s = time_grid(times_s[0], times_s[-1], 30.0)
+    valid = np.isfinite(track.positions_m).all(axis=-1)
+    joints = lowpass(resample(times_s, track.positions_m, valid, grid_s, PLACEMENT_MAX_GAP_S),
+                     30.0)
+    return GaitExtractor(exclude_first_left_step=False, exclude_first_right_stride=False).extract(
+        grid_s, joints[:, Joint.ANKLE_LEFT], joints[:, Joint.ANKLE_RIGHT], frame).placements_
+
+
+def placement_disagreement(a: Track, b: Track) -> np.ndarray:
+    """(n, 2) along and across the walk: where a places each foot minus where b places it,
+    with the pair's median of each foot removed (calibration, constant view bias). The ankle
+    is still then, so neither timing nor swing speed enters: this is the noise that step
+    lengths and widths are made of."""
+    try:
+        offset_s, frame = pair_offset_s(a, b), frame_of(a, b)
+    except ValueError:
+        return np.empty((0, 2))
+    if not np.isfinite(offset_s):
+        return np.empty((0, 2))
+    of_b = track_placements(b, offset_s, frame)
+    differences = {"L": [], "R": []}
+    for placed in track_placements(a, 0.0, frame):
+        same = [q for q in of_b if q.side == placed.side
+                and abs(q.time_s - placed.time_s) < PLACEMENT_MATCH_S]
+        if same and np.isfinite(placed.position_m).all() and np.isfinite(same[0].position_m).all():
+            d = placed.position_m - same[0].position_m
+            differences[placed.side.value].append((frame.along(d), frame.across(d)))
+    rows = [np.array(d) - np.median(d, axis=0) for d in differences.values() if len(d) >= 2]
+    return np.concatenate(rows) if rows else np.empty((0, 2))
+
+
+def difference_correlation_s(a: Track, b: Track) -> float:
+    """How long the two sensors' disagreement on the pelvis along the walk stays correlated:
+    the lag at which its autocorrelation falls below 1/e (the slow noise's time scale)."""
+    offset_s = pair_offset_s(a, b)
+    if not np.isfinite(offset_s):
+        return np.nan
+    difference = (a.positions_m[:, Joint.SPINE_BASE]
+                  - b_at_a(a, b, offset_s)[:, Joint.SPINE_BASE])
+    kept = np.isfinite(difference).all(axis=1)
+    if kept.sum() < 40:
+        return np.nan
+    along = frame_of(a, b).along(difference[kept])
+    along -= along.mean()
+    correlation = np.correlate(along, along, "full")[len(along) - 1:]
+    below = np.flatnonzero(correlation / correlation[0] < np.exp(-1.0))
+    return float(below[0] * np.median(np.diff(a.times_s))) if below.size else np.nan
 
 
 def spurious_crossings(track: Track, truth: bool = False) -> int:
@@ -308,6 +371,10 @@ ROWS = (  # key, label, unit, note (a note: the row is not one the defaults are 
     ("far ankle rough", "roughness, far-side ankle", "mm", ""),
     ("pelvis rough", "roughness, SpineBase", "mm", ""),
     ("hip spread", "near hip minus far hip, outward", "cm", ""),
+    ("placement along", "pair disagreement, foot placements, along the walk", "cm", ""),
+    ("placement across", "pair disagreement, foot placements, across the walk", "cm",
+     "not a target: a pair's calibration rotation shows across"),
+    ("pelvis difference tau", "pair disagreement, pelvis, correlation time", "s", ""),
     ("merged at entry", "tracks starting with merged legs", "", ""),
     ("leg jump at exit", "tracks ending with a leg jump", "", ""),
     ("track s", "track duration, median", "s", "not a target: rig geometry"),
