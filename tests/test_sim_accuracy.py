@@ -1,6 +1,6 @@
 """The analysis of simulated avenue walks against their truth (bench/sim_accuracy.py): robust
-fusion beats the paper's mean, two-sided beats one-sided, and robust two-sided meets the step
-width and step time targets of issue 3 (RMS <= 1.5 cm, <= 15 ms)."""
+fusion beats the paper's mean, two-sided beats one-sided, and robust two-sided meets issue 3's
+targets (RMS step length and width <= 1.5 cm, step time <= 15 ms)."""
 
 import importlib.util
 import sys
@@ -27,6 +27,7 @@ def test_simulated_agreement_with_truth(tmp_path):
                for f in ("paper", "robust") for s in ("all", "left")}
     robust, paper = results["robust", "all"], results["paper", "all"]
     assert robust.n_matched >= 70 and robust.n_extra == 0
+    assert robust.rms["step_length_m"] <= 0.015
     assert robust.rms["step_width_m"] <= 0.015
     assert robust.rms["step_time_s"] <= 0.015
     for parameter in ("step_length_m", "step_width_m", "step_time_s", "stride_length_m"):
