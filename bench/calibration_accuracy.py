@@ -4,7 +4,7 @@ floor-levelled world, and the wall time of each calibration.
 
     .venv/bin/python bench/calibration_accuracy.py [--seeds 5 11 23] [--presets avenue avenue_left]
 
-Each rig is simulated with the default capture (20 colour and depth frames per sensor), then
+Each rig is simulated with the default capture (90 depth frames per sensor, colour in 20), then
 calibrated exactly as `kviz calibrate` does. The stages are compared in the origin marker's
 frame (where they work; the true rig is put there by the true marker 1), the result in the
 calibrated world convention, into which the true rig is put by the true origin marker and

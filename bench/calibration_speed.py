@@ -3,7 +3,7 @@ end (<= 15 s), marker detection per 1080p colour frame (<= 30 ms), ICP per senso
 
     .venv/bin/python bench/calibration_speed.py [--quick] [--json PATH]
 
-The avenue rig's session is simulated once (20 colour and depth frames per sensor, one short
+The avenue rig's session is simulated once (90 depth and 20 colour frames per sensor, one short
 walk because a scenario needs one). Then:
 
 1. End to end: `kviz calibrate SESSION --force` in a new process as a user runs it (imports and

@@ -2,6 +2,8 @@
 
 The per-pixel median over the capture's depth frames (where at least half of them have depth)
 removes most of the depth noise and the flying pixels at edges, which would otherwise pull ICP.
+At most MEDIAN_FRAMES frames, evenly spread, go into it: ICP works on voxels of a centimetre,
+and a per-pixel median over a 3-s capture's 90 frames would take seconds.
 """
 
 from __future__ import annotations
@@ -13,13 +15,17 @@ import numpy as np
 from calib.depth_geometry import depth_points_m
 from kviz.vocabulary import CameraIntrinsics
 
+MEDIAN_FRAMES = 20
+
 
 def static_depth_mm(depth_frames_mm: np.ndarray) -> np.ndarray:
-    """(n, H, W) uint16 -> (H, W) uint16: the median of each pixel's valid depths, 0 where
-    fewer than half the frames have one."""
+    """(n, H, W) uint16 -> (H, W) uint16: the median of each pixel's valid depths over at most
+    MEDIAN_FRAMES of the frames, 0 where fewer than half of them have one."""
     frames = np.asarray(depth_frames_mm)
     if frames.ndim != 3 or len(frames) == 0:
         raise ValueError(f"depth frames must have shape (n, H, W) with n >= 1, got {frames.shape}")
+    if len(frames) > MEDIAN_FRAMES:
+        frames = frames[np.round(np.linspace(0, len(frames) - 1, MEDIAN_FRAMES)).astype(int)]
     valid = frames > 0
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # pixels without any depth

@@ -34,6 +34,13 @@ from calib.world_frame import WORLD_FROM_ORIGIN_MARKER, floor_in_frame, floor_wo
 
 STAGES = ("path", "joint", "icp")
 CLOUD_STRIDE = 2  # every second depth row and column: ICP downsamples to voxels anyway
+# How firmly the markers hold each sensor against ICP (calib.icp.MultiwayIcp's prior). A 3-s
+# capture's 90 depth frames put the sensors within 4 mm and 0.06° of the truth on eight
+# simulated rigs, better than ICP on floor-dominated overlap does, so the prior is five times
+# MultiwayIcp's default (tuned with bench/calibration_accuracy.py: at 0.5 mm / 0.02° ICP still
+# worsened the median by up to 2 mm).
+MARKER_PRIOR_SIGMA_M = 0.0002
+MARKER_PRIOR_SIGMA_DEG = 0.01
 
 
 class CalibrationError(ValueError):
@@ -82,7 +89,8 @@ class RigCalibration:
                  icp: MultiwayIcp | None = None):
         self.target = target
         self.detector = detector if detector is not None else _default_detector(target)
-        self.icp = icp if icp is not None else MultiwayIcp()
+        self.icp = icp if icp is not None else MultiwayIcp(
+            marker_sigma_m=MARKER_PRIOR_SIGMA_M, marker_sigma_deg=MARKER_PRIOR_SIGMA_DEG)
 
     def detect(self, color_frames) -> tuple[ImageDetections, ...]:
         """Markers in each (1080, 1920, 3) BGR frame."""

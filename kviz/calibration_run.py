@@ -38,6 +38,10 @@ from kviz.vocabulary import is_sensor_id, sorted_sensor_ids
 
 CALIBRATION_RRD_NAME = "calibration.rrd"
 READ_THREADS = 2  # the machine has two cores
+# Markers are detected in at most this many colour frames, evenly spread over the capture:
+# their corners average to 0.01-0.2 px by then, and each 1080p frame costs ~30 ms to decode
+# and search. The depth frames are all used: they set each marker's plane (calib/corners3d).
+MAX_DETECTION_FRAMES = 20
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,7 @@ def read_captures(files: dict[str, Path], calibration: RigCalibration,
 def _read_capture(calibration: RigCalibration, sensor_id: str, path: Path
                   ) -> tuple[SensorCapture, np.ndarray]:
     rrd = SensorRrd(path, sensor_id)
-    color = rrd.color()
+    color = rrd.color(max_frames=MAX_DETECTION_FRAMES)
     depth = rrd.depth()
     if len(color.frames) == 0:
         raise file_error(path, f"{sensor_id}: no colour frames in the calibration capture")

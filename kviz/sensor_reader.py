@@ -54,6 +54,13 @@ class ImageStream:
     frames: np.ndarray  # (n_frames, height, width[, channels])
 
 
+def evenly_spread(n: int, at_most: int | None) -> np.ndarray:
+    """Indices of at most `at_most` of n items, evenly spread, first and last included."""
+    if at_most is None or n <= at_most:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, at_most)).astype(np.int64))
+
+
 class SensorRrd:
     """One sensor's `.rrd`, opened and checked once; streams read on demand."""
 
@@ -114,9 +121,13 @@ class SensorRrd:
             layout.sensor_body_index(self.sensor_id), "SegmentationImage", np.uint8
         )
 
-    def color(self) -> ImageStream:
+    def color(self, max_frames: int | None = None) -> ImageStream:
+        """Colour frames, decoded; with max_frames, at most that many, evenly spread over the
+        stream (decoding a 1080p JPEG takes about 10 ms)."""
         entity = layout.sensor_color(self.sensor_id)
         table = self._table_with(entity, "EncodedImage:blob")
+        rows = evenly_spread(table.num_rows, max_frames)
+        table = table.take(rows)
         blobs = _column(table, entity, "EncodedImage:blob", self.path)
         frames = []
         for row in range(len(blobs)):

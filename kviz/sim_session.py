@@ -85,8 +85,8 @@ def simulate(scenario: Scenario, session_dir: Path,
 
 
 def _write_calibration(scenario, poses, staging: Path, step) -> list[Path]:
-    """Each sensor's calibration capture: colour and depth frames of the lab with the marker
-    boards up and nobody in it, at 30 Hz."""
+    """Each sensor's calibration capture: depth frames of the lab with the marker boards up
+    and nobody in it, at 30 Hz, colour frames in the first calibration_color_frames of them."""
     folder = staging / CALIBRATION_DIR
     folder.mkdir()
     scene = build_scene(scenario.markers, with_markers=True)
@@ -101,7 +101,8 @@ def _write_calibration(scenario, poses, staging: Path, step) -> list[Path]:
                              recording_name="calibration") as writer:
             for k in range(scenario.recordings.calibration_frames):
                 t = SIM_EPOCH_S + k / 30.0
-                writer.log_color(t, color_camera.render(rng))
+                if k < scenario.recordings.calibration_color_frames:
+                    writer.log_color(t, color_camera.render(rng))
                 frame = depth_camera.render(rng)
                 writer.log_depth(t, frame.depth_mm)
         written.append(path)

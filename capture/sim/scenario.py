@@ -94,7 +94,12 @@ class RecordingsSpec:
     trials_per_subject: int = 1
     start_x_m: float = -5.5  # the walker starts here, standing, left foot first
     walk_length_m: float = 9.0  # and does not stop at the end of the volume (paper, Fig. 6)
-    calibration_frames: int = 20  # per sensor (LiveScan3D averages 20 frames)
+    # Per sensor, a 3-s static capture: the depth frames average the noise that sets each
+    # marker's plane (bench/calibration_accuracy.py: 20 frames left 11-13 mm at the far end of
+    # three hops, 90 about 4-7 mm); colour only in the first 20 (LiveScan3D averages 20), as
+    # the calibration detects markers in at most 20 and 1080p noise is the simulator's cost.
+    calibration_frames: int = 90
+    calibration_color_frames: int = 20
     depth_in_recordings: bool = True  # depth and body index frames in each recording
     # Raw 512x424 depth is 0.4 MB a frame: recordings carry every n-th frame's depth (the
     # skeletons keep all 30 Hz), enough to look at, not enough to fill a disk.
@@ -210,9 +215,10 @@ def _check_subjects(subjects, recordings, where) -> None:
         for name in ("step_length_m", "step_width_m", "step_time_s", "height_m"):
             if not getattr(subject, name) > 0:
                 raise file_error(where, f"subjects: {subject.id}: {name} must be > 0")
-    if recordings.trials_per_subject < 1 or recordings.calibration_frames < 1:
-        raise file_error(where, "recordings: trials_per_subject and calibration_frames must "
-                         "be >= 1")
+    if (recordings.trials_per_subject < 1 or recordings.calibration_frames < 1
+            or recordings.calibration_color_frames < 1):
+        raise file_error(where, "recordings: trials_per_subject, calibration_frames and "
+                         "calibration_color_frames must be >= 1")
 
 
 def _check_rig(sensors, markers, where) -> None:
