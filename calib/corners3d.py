@@ -118,19 +118,17 @@ def _points_in_outline(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
     mask = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), np.uint8)
     cv2.fillPoly(mask, [np.round(outline - lo).astype(np.int32)], 1)
     color_from_sensor = rigid.invert(cameras.sensor_from_color)
-    window = _depth_window(outline, cameras)
-    kept = []
-    for depth_mm in depth_frames_mm:
-        points = window_points_m(depth_mm, cameras.depth, window)
+    # Every frame's window at once: a 3-s capture has 90 frames.
+    points = window_points_m(depth_frames_mm, cameras.depth, _depth_window(outline, cameras))
+    if len(points):
         in_color = rigid.apply(color_from_sensor, points)
-        pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo \
-            if len(points) else np.zeros((0, 2), np.int64)
+        pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo
         inside = ((pixels >= 0) & (pixels < [mask.shape[1], mask.shape[0]])).all(axis=1)
         inside[inside] = mask[pixels[inside, 1], pixels[inside, 0]] > 0
-        kept.append(points[inside])
-    points = np.concatenate(kept) if kept else np.zeros((0, 3))
+        points = points[inside]
     # The outline's area in depth pixels: the cameras stand 5 cm apart and look the same way.
-    expected = mask.sum() * (cameras.depth.fx_px / cameras.color.fx_px) ** 2 * len(kept)
+    expected = (mask.sum() * (cameras.depth.fx_px / cameras.color.fx_px) ** 2
+                * len(depth_frames_mm))
     return points, float(expected)
 
 
@@ -212,5 +210,8 @@ def fit_plane(points_m: np.ndarray) -> MarkerPlane:
 
 
 def _weighted_lstsq(design: np.ndarray, target: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    root = np.sqrt(weights / weights.max())
-    return np.linalg.lstsq(design * root[:, None], target * root, rcond=None)[0]
+    """By the 3x3 normal equations: a plane from 10^5-10^6 pooled depth points, where an SVD of
+    the whole design took most of a calibration's corner lifting (x/z, y/z and 1 are well
+    conditioned for any print in the field of view)."""
+    weighted = design * (weights / weights.max())[:, None]
+    return np.linalg.solve(weighted.T @ design, weighted.T @ target)

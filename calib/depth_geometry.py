@@ -43,10 +43,12 @@ def depth_points_m(depth_mm: np.ndarray, intrinsics: CameraIntrinsics,
 
 def window_points_m(depth_mm: np.ndarray, intrinsics: CameraIntrinsics,
                     window: tuple[int, int, int, int]) -> np.ndarray:
-    """The camera-frame points of the valid depth pixels with u0 <= u < u1, v0 <= v < v1."""
+    """The camera-frame points of the valid depth pixels with u0 <= u < u1, v0 <= v < v1, of
+    one (H, W) frame or of every frame of an (n, H, W) stack (frame after frame)."""
     u0, v0, u1, v1 = window
     v, u = np.mgrid[v0:v1, u0:u1]
-    z_m = np.asarray(depth_mm)[v0:v1, u0:u1].astype(np.float64) / 1000.0
-    valid = z_m > 0
-    pixels = np.stack([u[valid], v[valid]], axis=1).astype(np.float64)
-    return pixel_rays(pixels, intrinsics) * z_m[valid][:, None]
+    rays = pixel_rays(np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64), intrinsics)
+    frames = np.asarray(depth_mm)
+    z_m = frames[..., v0:v1, u0:u1].reshape(-1, rays.shape[0]).astype(np.float64) / 1000.0
+    frame, pixel = np.nonzero(z_m > 0)
+    return rays[pixel] * z_m[frame, pixel][:, None]
