@@ -1,6 +1,7 @@
 """Peak resident memory of calibration and analysis (issue 9 item 5), each as a user runs it:
 `kviz calibrate` and `kviz analyze` in their own processes on a simulated avenue session (six
-sensors, 20 calibration frames each with 1080p colour, one walk with depth images).
+sensors, a 3-s calibration capture each: 90 depth frames, 1080p colour in 20; one walk
+with depth images).
 
     .venv/bin/python bench/memory.py [--json PATH]
 
@@ -56,8 +57,9 @@ def main() -> None:
                          "peak / input": peak_mib / inputs if inputs else None})
     emit(report("memory", "Memory: peak resident memory of calibration and analysis",
                 ["command", "input MiB", "wall s", "peak resident MiB", "peak / input"], rows,
-                notes=["a simulated avenue session: 6 sensors x 20 calibration frames (1080p "
-                       "colour JPEG + depth); one walk with depth and body-index images"]),
+                notes=["a simulated avenue session: 6 sensors x 90 calibration depth frames "
+                       "(1080p colour JPEG in 20 of them); one walk with depth and body-index "
+                       "images"]),
          args.json)
 
 

@@ -32,6 +32,7 @@ GROW_SCALE = 1.4  # then also the points around it, out to the outline scaled by
 # Kinect reports no depth past 4.5 m) or under holes: its plane would be a guess.
 MIN_DEPTH_COVERAGE = 0.6
 OUTLIER_ROBUST_SDS = 3.0
+FRAMES_AT_ONCE = 15
 
 
 @dataclass(frozen=True)
@@ -118,14 +119,20 @@ def _points_in_outline(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
     mask = np.zeros((hi[1] - lo[1] + 1, hi[0] - lo[0] + 1), np.uint8)
     cv2.fillPoly(mask, [np.round(outline - lo).astype(np.int32)], 1)
     color_from_sensor = rigid.invert(cameras.sensor_from_color)
-    # Every frame's window at once: a 3-s capture has 90 frames.
-    points = window_points_m(depth_frames_mm, cameras.depth, _depth_window(outline, cameras))
-    if len(points):
-        in_color = rigid.apply(color_from_sensor, points)
-        pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo
-        inside = ((pixels >= 0) & (pixels < [mask.shape[1], mask.shape[0]])).all(axis=1)
-        inside[inside] = mask[pixels[inside, 1], pixels[inside, 0]] > 0
-        points = points[inside]
+    window = _depth_window(outline, cameras)
+    kept = []
+    # FRAMES_AT_ONCE frames' windows per pass: few passes over a 3-s capture's 90 frames, and
+    # no more than ~0.2 GB of temporaries for a print that fills the view.
+    for start in range(0, len(depth_frames_mm), FRAMES_AT_ONCE):
+        points = window_points_m(depth_frames_mm[start:start + FRAMES_AT_ONCE], cameras.depth,
+                                 window)
+        if len(points):
+            in_color = rigid.apply(color_from_sensor, points)
+            pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo
+            inside = ((pixels >= 0) & (pixels < [mask.shape[1], mask.shape[0]])).all(axis=1)
+            inside[inside] = mask[pixels[inside, 1], pixels[inside, 0]] > 0
+            kept.append(points[inside])
+    points = np.concatenate(kept) if kept else np.zeros((0, 3))
     # The outline's area in depth pixels: the cameras stand 5 cm apart and look the same way.
     expected = (mask.sum() * (cameras.depth.fx_px / cameras.color.fx_px) ** 2
                 * len(depth_frames_mm))
