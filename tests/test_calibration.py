@@ -20,8 +20,8 @@ from kviz.cli import main
 from kviz.errors import KvizError
 from kviz.sim_session import simulate
 
-# One of the rigs that meet the targets; bench/calibration_accuracy.py reports them all
-# (on some seeds the far rows miss them: docs/calibration.md).
+# All eight rigs of bench/calibration_accuracy.py meet the position targets; on this one
+# each stage also improves on the one before (not on all: docs/calibration.md).
 SEED = 11
 
 
@@ -29,7 +29,7 @@ SEED = 11
 def session(tmp_path_factory):
     scenario = scenario_from_dict({
         "seed": SEED, "n_subjects": 1, "rig": {"preset": "avenue"},
-        "recordings": {"depth_in_recordings": False},  # 20 calibration frames, the default
+        "recordings": {"depth_in_recordings": False},  # the default 3-s calibration capture
     })
     return simulate(scenario, tmp_path_factory.mktemp("calibration") / "session").session_dir
 
