@@ -30,7 +30,7 @@ DRIFT_SD_PPM = 20.0
 # The GIST files' stamps are whole milliseconds (shared/data/kinect2-gist); (assumed) the
 # paper's clients stamped with the same resolution.
 STAMP_RESOLUTION_S = 1e-3
-# GIST (bench/sim_realism_kinect.py measures it, every normal walk): the regular frame
+# GIST (`kviz sim-realism` measures it, every normal walk): the regular frame
 # intervals (dt < 1.5 x the median 0.033 s) have SD 1.56 ms, 1.8% of them are more than 3 ms
 # off the median, and successive intervals correlate at -0.40 (independent jitter of each
 # instant gives -0.5). Independent normal jitter of each instant, a few frames late (a late

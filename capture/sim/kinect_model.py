@@ -20,7 +20,7 @@ deliver at those instants, in its own camera frame (LUF, metres), NaN where not 
 5. track exit: the last frames of a leg may leap away (`exit_jump_*`).
 
 docs/simulator-kinect.md gives every parameter's source; the GIST figures come from
-bench/sim_realism_kinect.py and gait/artefacts.py.
+`kviz sim-realism` (capture/sim/realism.py) and gait/artefacts.py.
 """
 
 from __future__ import annotations
@@ -48,13 +48,13 @@ class JointErrors:
     offset_m: tuple[float, float, float]  # Kinect minus mocap joint: forward, outward, up
 
 
-# Magnitudes, tuned against GIST with bench/sim_realism_kinect.py (docs/simulator-kinect.md):
-# fast noise -> the roughness figures, slow noise -> the pair disagreement with the median
-# removed, bias -> the near-minus-far hip spread. Arms and hands have no GIST figure: (assumed)
-# twice the trunk's, extremities noisier (Otte et al. 2016: feet and ankles noisiest of the
-# lower body). Offsets: (assumed) directions, sized within Wang et al. 2015's 50-100 mm: the
-# Kinect's hips sit higher and wider than mocap hip joint centres, its knees on the front of
-# the knee, its feet toward the toes.
+# Magnitudes, tuned against GIST with `kviz sim-realism` (docs/simulator-kinect.md): fast
+# noise -> the roughness figures, slow noise -> the pair disagreement with the median removed
+# and the pair's foot placements, bias -> the near-minus-far hip spread. Arms and hands have
+# no GIST figure: (assumed) twice the trunk's, extremities noisier (Otte et al. 2016: feet and
+# ankles noisiest of the lower body). Offsets: (assumed) directions, sized within Wang et al.
+# 2015's 50-100 mm: the Kinect's hips sit higher and wider than mocap hip joint centres, its
+# knees on the front of the knee, its feet toward the toes.
 DEFAULT_JOINT_ERRORS = {
     "trunk": JointErrors(0.001, 0.0065, 0.03, (0.0, 0.0, 0.04)),
     "head": JointErrors(0.001, 0.0065, 0.02, (0.02, 0.0, 0.0)),
