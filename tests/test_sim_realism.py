@@ -30,6 +30,7 @@ def test_a_pair_that_agrees_up_to_a_constant_shows_no_placement_disagreement(gis
     track = walk[0]
     shift_m = np.array([0.05, -0.03, 0.0])
     shifted = realism.Track("K9", "R", track.times_s, track.positions_m + shift_m)
-    disagreement = realism.placement_disagreement(track, shifted)
+    disagreement = realism.placement_disagreement(track, shifted,
+                                                  realism.pair_offset_s(track, shifted))
     assert len(disagreement) >= 2
     np.testing.assert_allclose(disagreement, 0.0, atol=1e-4)

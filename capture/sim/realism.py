@@ -47,7 +47,7 @@ from capture.sim.scenario import RecordingsSpec, SubjectSpec, avenue_sensors, de
 from gait.artefacts import jump_artefacts, merged_legs
 from gait.extract import GaitExtractor
 from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, SensorSkeletons, analyse
-from gait.resample import resample, time_grid
+from gait.resample import GRID_RATE_HZ, resample, time_grid
 from gait.smoothing import lowpass
 from gait.time_offsets import estimate_pair_offset
 from gait.walking_frame import WalkingFrame, walking_frame
@@ -150,13 +150,18 @@ def figures(walks: list[list[Track]]) -> dict[str, float]:
     """Every figure of the table from one source's walks."""
     tracks = [t for walk in walks for t in walk]
     pairs = [(walk[a], walk[b]) for walk in walks for a, b in PAIRS]
+    # each pair's clock offset, estimated once each way (every figure of a pair needs it)
+    offsets_s = [pair_offset_s(a, b) for a, b in pairs]
+    offsets_back_s = [pair_offset_s(b, a) for a, b in pairs]
     out = {}
     for mode in ("raw", "corrected", "residual"):
-        rows = [pair_distances(a, b, mode) for a, b in pairs]
+        rows = [pair_distances(a, b, mode, offset_s)
+                for (a, b), offset_s in zip(pairs, offsets_s, strict=True)]
         for name, column in (("pelvis", 0), ("ankles", 1)):
             out[f"{name} {mode}"] = float(np.nanmedian([r[column] for r in rows]))
-    out["far ankle astray"] = float(np.nanmean([far_departure(a, b) for a, b in pairs]
-                                               + [far_departure(b, a) for a, b in pairs]))
+    out["far ankle astray"] = float(np.nanmean(
+        [far_departure(a, b, o) for (a, b), o in zip(pairs, offsets_s, strict=True)]
+        + [far_departure(b, a, o) for (a, b), o in zip(pairs, offsets_back_s, strict=True)]))
     dt = np.concatenate([np.diff(t.times_s) for t in tracks])
     regular = dt < 1.5 * np.median(dt)
     out["dt sd regular"] = 1000 * float(np.std(dt[regular]))
@@ -169,11 +174,12 @@ def figures(walks: list[list[Track]]) -> dict[str, float]:
                            ("pelvis rough", lambda t: Joint.SPINE_BASE)):
         out[name] = 1000 * float(np.nanmedian([roughness(t, joint_of(t)) for t in tracks]))
     out["hip spread"] = 100 * float(np.nanmedian([hip_spread(t) for t in tracks]))
-    placement = np.concatenate([placement_disagreement(a, b) for a, b in pairs]
+    placement = np.concatenate([placement_disagreement(a, b, o)
+                                for (a, b), o in zip(pairs, offsets_s, strict=True)]
                                + [np.empty((0, 2))])
     out["placement along"], out["placement across"] = 100 * np.std(placement, axis=0)
-    out["pelvis difference tau"] = float(np.nanmedian([difference_correlation_s(a, b)
-                                                       for a, b in pairs]))
+    out["pelvis difference tau"] = float(np.nanmedian(
+        [difference_correlation_s(a, b, o) for (a, b), o in zip(pairs, offsets_s, strict=True)]))
     out["merged at entry"] = float(np.mean([merged_at_entry(t) for t in tracks]))
     out["leg jump at exit"] = float(np.mean([leg_jump_at_exit(t) for t in tracks]))
     out["track s"] = float(np.median([t.times_s[-1] - t.times_s[0] for t in tracks]))
@@ -210,11 +216,12 @@ def b_at_a(a: Track, b: Track, offset_s: float) -> np.ndarray:
     return out
 
 
-def pair_distances(a: Track, b: Track, mode: str) -> tuple[float, float]:
+def pair_distances(a: Track, b: Track, mode: str, offset_s: float) -> tuple[float, float]:
     """Median |a - b| at matched instants, SpineBase and both ankles pooled: on the raw
-    clocks, with the pair's clock offset removed ("corrected"), or with the pair's median
-    difference of each joint removed too ("residual": calibration and constant bias gone)."""
-    offset_s = 0.0 if mode == "raw" else pair_offset_s(a, b)
+    clocks, with the pair's clock offset (b's clock = a's + offset_s) removed ("corrected"),
+    or with the pair's median difference of each joint removed too ("residual": calibration
+    and constant bias gone)."""
+    offset_s = 0.0 if mode == "raw" else offset_s
     if not np.isfinite(offset_s):
         return np.nan, np.nan
     difference = a.positions_m - b_at_a(a, b, offset_s)
@@ -225,11 +232,11 @@ def pair_distances(a: Track, b: Track, mode: str) -> tuple[float, float]:
     return float(np.nanmedian(distance[:, Joint.SPINE_BASE])), float(np.nanmedian(ankles))
 
 
-def far_departure(a: Track, b: Track) -> float:
+def far_departure(a: Track, b: Track, offset_s: float) -> float:
     """Share of a's frames whose far-side ankle lies more than FAR_DEPARTURE_M, across the
-    walking direction, from b's view of it (b's near side), after clock correction and after
-    removing the pair's median difference (calibration, view bias)."""
-    offset_s = pair_offset_s(a, b)
+    walking direction, from b's view of it (b's near side), after clock correction (b's clock
+    = a's + offset_s) and after removing the pair's median difference (calibration, view
+    bias)."""
     if not np.isfinite(offset_s):
         return np.nan
     ankle = ANKLES[a.far]
@@ -247,25 +254,22 @@ def track_placements(track: Track, offset_s: float, frame: WalkingFrame) -> list
     """One sensor's foot placements (gait/steps.py's stance median) from its own track alone,
     on the other sensor's clock (its stamps less offset_s)."""
     times_s = track.times_s - offset_s
-    grid_s = time_grid(times_s[0], times_s[-1], 30.0)
+    grid_s = time_grid(times_s[0], times_s[-1], GRID_RATE_HZ)
     valid = np.isfinite(track.positions_m).all(axis=-1)
     joints = lowpass(resample(times_s, track.positions_m, valid, grid_s, PLACEMENT_MAX_GAP_S),
-                     30.0)
+                     GRID_RATE_HZ)
     return GaitExtractor(exclude_first_left_step=False, exclude_first_right_stride=False).extract(
         grid_s, joints[:, Joint.ANKLE_LEFT], joints[:, Joint.ANKLE_RIGHT], frame).placements_
 
 
-def placement_disagreement(a: Track, b: Track) -> np.ndarray:
-    """(n, 2) along and across the walk: where a places each foot minus where b places it,
-    with the pair's median of each foot removed (calibration, constant view bias). The ankle
-    is still then, so neither timing nor swing speed enters: this is the noise that step
-    lengths and widths are made of."""
-    try:
-        offset_s, frame = pair_offset_s(a, b), frame_of(a, b)
-    except ValueError:
-        return np.empty((0, 2))
+def placement_disagreement(a: Track, b: Track, offset_s: float) -> np.ndarray:
+    """(n, 2) along and across the walk: where a places each foot minus where b places it
+    (b's clock = a's + offset_s), with the pair's median of each foot removed (calibration,
+    constant view bias). The ankle is still then, so neither timing nor swing speed enters:
+    this is the noise that step lengths and widths are made of."""
     if not np.isfinite(offset_s):
         return np.empty((0, 2))
+    frame = frame_of(a, b)
     of_b = track_placements(b, offset_s, frame)
     differences = {"L": [], "R": []}
     for placed in track_placements(a, 0.0, frame):
@@ -278,10 +282,10 @@ def placement_disagreement(a: Track, b: Track) -> np.ndarray:
     return np.concatenate(rows) if rows else np.empty((0, 2))
 
 
-def difference_correlation_s(a: Track, b: Track) -> float:
-    """How long the two sensors' disagreement on the pelvis along the walk stays correlated:
-    the lag at which its autocorrelation falls below 1/e (the slow noise's time scale)."""
-    offset_s = pair_offset_s(a, b)
+def difference_correlation_s(a: Track, b: Track, offset_s: float) -> float:
+    """How long the two sensors' disagreement on the pelvis along the walk (b's clock = a's
+    + offset_s) stays correlated: the lag at which its autocorrelation falls below 1/e (the
+    slow noise's time scale)."""
     if not np.isfinite(offset_s):
         return np.nan
     difference = (a.positions_m[:, Joint.SPINE_BASE]
