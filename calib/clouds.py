@@ -18,14 +18,20 @@ from kviz.vocabulary import CameraIntrinsics
 MEDIAN_FRAMES = 20
 
 
+def evenly_spread(n: int, at_most: int | None) -> np.ndarray:
+    """Indices of at most `at_most` of n items, evenly spread, first and last included."""
+    if at_most is None or n <= at_most:
+        return np.arange(n)
+    return np.unique(np.round(np.linspace(0, n - 1, at_most)).astype(np.int64))
+
+
 def static_depth_mm(depth_frames_mm: np.ndarray) -> np.ndarray:
     """(n, H, W) uint16 -> (H, W) uint16: the median of each pixel's valid depths over at most
     MEDIAN_FRAMES of the frames, 0 where fewer than half of them have one."""
     frames = np.asarray(depth_frames_mm)
     if frames.ndim != 3 or len(frames) == 0:
         raise ValueError(f"depth frames must have shape (n, H, W) with n >= 1, got {frames.shape}")
-    if len(frames) > MEDIAN_FRAMES:
-        frames = frames[np.round(np.linspace(0, len(frames) - 1, MEDIAN_FRAMES)).astype(int)]
+    frames = frames[evenly_spread(len(frames), MEDIAN_FRAMES)]
     valid = frames > 0
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)  # pixels without any depth

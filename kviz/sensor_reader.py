@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 import pyarrow as pa
 
+from calib.clouds import evenly_spread
 from kviz import layout
 from kviz.errors import file_error
 from kviz.rrd_files import OpenedRrd, list_lengths, open_rrd, timestamps_s
@@ -52,13 +53,6 @@ class ImageStream:
     sensor_id: str
     times_s: np.ndarray  # (n_frames,)
     frames: np.ndarray  # (n_frames, height, width[, channels])
-
-
-def evenly_spread(n: int, at_most: int | None) -> np.ndarray:
-    """Indices of at most `at_most` of n items, evenly spread, first and last included."""
-    if at_most is None or n <= at_most:
-        return np.arange(n)
-    return np.unique(np.round(np.linspace(0, n - 1, at_most)).astype(np.int64))
 
 
 class SensorRrd:
