@@ -380,8 +380,9 @@ class CaptureServer:
                 continue
             entries[sensor_id] = entry
             partial |= sensor_partial
-        notes = [n for n in notes if not any(n.startswith(f"{s} clock,") for s in expected)]
-        notes += clock_notes(self.clients, expected)  # the latest, not one per fetch
+        # the latest clock summary, not one per fetch
+        notes = [n for n in notes if not any(n.startswith(_clock_note_start(s)) for s in expected)]
+        notes += clock_notes(self.clients, expected)
         state = (RecordingState.FAILED if not entries else
                  RecordingState.PARTIAL if partial or set(expected) - set(entries)
                  else RecordingState.COMPLETE)
@@ -463,11 +464,16 @@ def clock_notes(clients: dict[str, ClientState], sensors: list[str]) -> list[str
         if not clock:
             continue
         mode = "trusted (PTP/chrony)" if clock.get("trusting") else "corrected"
-        notes.append(f"{sensor_id} clock, {mode}: offset {clock['offset_s']:+.6f} s, drift "
-                     f"{clock['drift_ppm']:+.1f} ppm, uncertainty "
+        notes.append(f"{_clock_note_start(sensor_id)} {mode}: offset {clock['offset_s']:+.6f} "
+                     f"s, drift {clock['drift_ppm']:+.1f} ppm, uncertainty "
                      f"{clock.get('uncertainty_s', 0.0) * 1e3:.3f} ms, "
                      f"{clock['n_samples']} exchanges")
     return notes
+
+
+def _clock_note_start(sensor_id: str) -> str:
+    """How a sensor's clock note begins (clock_notes), so that a new fetch replaces it."""
+    return f"{sensor_id} clock,"
 
 
 PSEUDONYM = re.compile(r"[A-Za-z]{1,8}-?[0-9]{1,6}")
