@@ -5,7 +5,10 @@ tens of millimetres far), and a corner sits on the print's edge where depth pixe
 out. So no corner is read from depth directly. Instead (kviz's method):
 
 1. the depth points of all frames are taken into the colour camera's frame and those that
-   project inside the marker's outline, shrunk toward its centre away from the edges, are kept;
+   project inside the marker's outline, shrunk toward its centre away from the edges, are kept,
+   except those near a depth jump (`depth_geometry.without_edges`: flying pixels, and the
+   board's side, which lie behind its face on one side only and tilted far prints' planes by
+   0.01-0.02 degrees when the fit grows onto the board);
 2. a plane n . p = d is fitted to them by least squares with iterative rejection of outliers
    (beyond 3 robust SDs); pooling every frame's points averages the depth noise;
 3. each corner's colour ray (the corner averaged over the frames) is intersected with the plane.
@@ -125,7 +128,7 @@ def _points_in_outline(corners_px: np.ndarray, depth_frames_mm: np.ndarray,
     # no more than ~0.2 GB of temporaries for a print that fills the view.
     for start in range(0, len(depth_frames_mm), FRAMES_AT_ONCE):
         points = window_points_m(depth_frames_mm[start:start + FRAMES_AT_ONCE], cameras.depth,
-                                 window)
+                                 window, drop_edges=True)
         if len(points):
             in_color = rigid.apply(color_from_sensor, points)
             pixels = np.round(project(in_color, cameras.color)).astype(np.int64, copy=False) - lo

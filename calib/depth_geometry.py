@@ -5,9 +5,18 @@ camera frame is LUF (+X left, +Y up, +Z out of the lens) and images are unmirror
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from kviz.vocabulary import CameraIntrinsics
+
+# Depth within EDGE_RADIUS_PX of a jump larger than EDGE_JUMP_RATIO x Z is an edge, where a
+# time-of-flight pixel mixes the near and the far surface ("flying pixels", always between
+# them, so never symmetric about either). Pure noise spans less: 25 draws of a 1.5-2 % SD
+# (Corti et al. 2016, at 4.5 m) span about 4 SDs, 6-8 % of Z only in the image corners at the
+# far end of the range.
+EDGE_JUMP_RATIO = 0.05
+EDGE_RADIUS_PX = 2
 
 
 def project(points_camera_m: np.ndarray, intrinsics: CameraIntrinsics) -> np.ndarray:
@@ -42,13 +51,31 @@ def depth_points_m(depth_mm: np.ndarray, intrinsics: CameraIntrinsics,
 
 
 def window_points_m(depth_mm: np.ndarray, intrinsics: CameraIntrinsics,
-                    window: tuple[int, int, int, int]) -> np.ndarray:
+                    window: tuple[int, int, int, int], drop_edges: bool = False) -> np.ndarray:
     """The camera-frame points of the valid depth pixels with u0 <= u < u1, v0 <= v < v1, of
-    one (H, W) frame or of every frame of an (n, H, W) stack (frame after frame)."""
+    one (H, W) frame or of every frame of an (n, H, W) stack (frame after frame); without
+    the pixels at depth edges (`without_edges`) if `drop_edges`."""
     u0, v0, u1, v1 = window
     v, u = np.mgrid[v0:v1, u0:u1]
     rays = pixel_rays(np.stack([u.ravel(), v.ravel()], axis=1).astype(np.float64), intrinsics)
-    frames = np.asarray(depth_mm)
-    z_m = frames[..., v0:v1, u0:u1].reshape(-1, rays.shape[0]).astype(np.float64) / 1000.0
+    frames = np.asarray(depth_mm)[..., v0:v1, u0:u1]
+    if drop_edges:
+        frames = without_edges(frames)
+    z_m = frames.reshape(-1, rays.shape[0]).astype(np.float64) / 1000.0
     frame, pixel = np.nonzero(z_m > 0)
     return rays[pixel] * z_m[frame, pixel][:, None]
+
+
+def without_edges(depth_mm: np.ndarray) -> np.ndarray:
+    """(..., H, W) uint16 depth with 0 wherever the valid depths within EDGE_RADIUS_PX span
+    more than EDGE_JUMP_RATIO of the pixel's own (holes do not count as a jump)."""
+    frames = np.asarray(depth_mm, dtype=np.uint16)
+    kernel = np.ones((2 * EDGE_RADIUS_PX + 1,) * 2, np.uint8)
+    flat = frames.reshape(-1, *frames.shape[-2:])
+    kept = np.empty_like(flat)
+    for k, frame in enumerate(flat):
+        nearest = cv2.erode(np.where(frame > 0, frame, np.uint16(65535)), kernel)
+        farthest = cv2.dilate(frame, kernel)
+        jump = (farthest.astype(np.float32) - nearest) > EDGE_JUMP_RATIO * frame
+        kept[k] = np.where(jump, 0, frame)
+    return kept.reshape(frames.shape)

@@ -6,11 +6,13 @@ import pytest
 
 from calib import rigid
 from calib.corners3d import fit_plane
+from calib.depth_geometry import pixel_rays, window_points_m, without_edges
 from calib.joint_refinement import refine_jointly
 from calib.marker_graph import DisconnectedGraphError, build_graph, chain_poses, check_connected
 from calib.marker_model import livescan_model_corners_m
 from calib.marker_poses import MarkerObservation, hop_uncertainty_m, marker_node
 from calib.world_frame import WORLD_FROM_ORIGIN_MARKER, floor_in_frame, floor_world_from_marker
+from kviz.vocabulary import DEPTH_INTRINSICS
 
 RNG_SEED = 7
 SIZE_M = 0.30
@@ -60,6 +62,59 @@ def test_plane_fit_is_not_tilted_by_depth_noise_along_the_rays():
     assert abs(np.mean(tilts_deg)) < 0.05
     assert abs(np.mean(tls_tilts_deg)) > 0.3
     assert np.mean(offsets_m) == pytest.approx(normal_true @ centre, abs=3e-4)
+
+
+def oblique_board_frames(rng, n_frames=20):
+    """Depth frames of a board 1.6 m away, turned 35 degrees about the vertical, before a wall
+    at 3 m, 3 mm noise; its 1-cm thick side shows beside its far edge (0-10 mm behind the
+    face), and a third of the pixels on its outline mix board and wall depth (flying pixels).
+    -> (frames, the board's normal, a depth window over the board and 3 pixels around it)."""
+    k = DEPTH_INTRINSICS
+    v, u = np.mgrid[0:k.height_px, 0:k.width_px]
+    rays = pixel_rays(np.stack([u.ravel(), v.ravel()], 1).astype(float), k)
+    normal = np.array([np.sin(np.radians(35)), 0.0, -np.cos(np.radians(35))])
+    board_z = (normal @ [0.0, 0.0, 1.6] / (rays @ normal)).reshape(u.shape)
+    board = (np.abs(u - 256) < 60) & (np.abs(v - 212) < 50)
+    side = (u >= 316) & (u < 319) & (np.abs(v - 212) < 50)
+    outline = (board | side) & ~((np.abs(u - 256) < 59) & (np.abs(v - 212) < 49))
+    frames = []
+    for _ in range(n_frames):
+        z = np.where(board, board_z, np.where(side, board_z + 0.0033 * (u - 315), 3.0))
+        flying = outline & (rng.random(z.shape) < 0.35)
+        z = np.where(flying, board_z + rng.random(z.shape) * (3.0 - board_z), z)
+        frames.append(np.rint((z + rng.normal(0, 0.003, z.shape)) * 1000).astype(np.uint16))
+    return np.stack(frames), normal, (194, 160, 319, 265)
+
+
+def test_depth_edges_are_left_out_so_a_board_side_does_not_tilt_its_plane():
+    # As corners3d grows a marker's plane: the depth points near the inner fit's plane, the
+    # board's side and flying pixels among them. Those lie behind the face on one side only.
+    frames, normal, window = oblique_board_frames(np.random.default_rng(RNG_SEED))
+    inner = fit_plane(window_points_m(frames, DEPTH_INTRINSICS, (216, 182, 297, 243)))
+
+    def tilt_deg(drop_edges):
+        points = window_points_m(frames, DEPTH_INTRINSICS, window, drop_edges=drop_edges)
+        along_ray_m = points[:, 2] - inner.offset_m / ((points / points[:, 2:]) @ inner.normal)
+        plane = fit_plane(points[np.abs(along_ray_m) < 0.009])
+        return np.degrees(np.arccos(abs(plane.normal @ normal)))
+
+    assert tilt_deg(drop_edges=False) > 0.015
+    assert tilt_deg(drop_edges=True) < 0.006
+
+
+def test_edge_removal_keeps_noise_and_holes_but_not_jumps():
+    rng = np.random.default_rng(RNG_SEED)
+    # a wall at 4.4 m with 0.75 % depth noise (the simulator's, in the image corners), holes
+    wall = np.rint(4400 * (1 + rng.normal(0, 0.0075, (424, 512)))).astype(np.uint16)
+    wall[rng.random(wall.shape) < 0.05] = 0
+    kept = without_edges(wall)
+    assert np.mean(kept[wall > 0] > 0) > 0.99
+    step = wall.copy()
+    step[:, 256:] = 2000  # a surface 2.4 m nearer: both sides of the jump, 2 pixels each way
+    dropped = without_edges(step) == 0
+    at_jump, away = step[:, 254:258] > 0, step[:, :250] > 0
+    assert dropped[:, 254:258][at_jump].all() and dropped[:, :250][away].mean() < 0.01
+    assert without_edges(np.stack([wall, step])).shape == (2, 424, 512)
 
 
 def observation(sensor_id, marker_id, sensor_from_marker, rng, corner_sd_m=0.0):
