@@ -10,7 +10,9 @@ several sensors see at once (floor, furniture, the marker boards).
    point-to-plane information, with a weak prior holding each sensor to its marker pose.
 4. The gauge: one rigid motion puts the rig back where the markers put it, so only relative
    corrections remain (`gauge_correction` says why this one).
-5. Safeguards: a pair whose correction exceeds twice the limits stays out of the graph; a sensor
+5. Safeguards: a pair whose correction exceeds twice the limits stays out of the graph, and so
+   (with `consistency_quantile`) does one that disagrees with the marker poses beyond what its
+   own information and the markers' prior allow; a sensor
    that moves beyond the limits, or overlaps the others less than before, keeps its marker
    pose, and the graph is solved again without it.
 
@@ -24,13 +26,15 @@ graph reads residuals in the source frame.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 import open3d as o3d
 from scipy.spatial import cKDTree
+from scipy.stats import chi2
 
-from calib.rigid import apply, from_vector, invert, kabsch, pose_difference
+from calib.rigid import apply, from_vector, invert, kabsch, pose_difference, to_vector
 
 registration = o3d.pipelines.registration
 
@@ -70,10 +74,14 @@ class PairRegistration:
     target_from_source: np.ndarray  # 4x4, ICP's estimate
     information: np.ndarray  # 6x6 (rotation, translation), source frame, 1/m^2 (`icp_iterations`)
     constrained_directions: int  # how many of the 6 directions the pair's surfaces fix
+    # e^T C^-1 e of ICP's result against the marker poses (`marker_disagreement`): chi-square
+    # with constrained_directions degrees of freedom if both are as good as they claim
+    disagreement: float
     # ICP's correction as a motion of the source sensor in its own frame, start^-1 T
     translation_change_m: float
     rotation_change_deg: float
-    used: bool  # in the pose graph: it fixes some direction, its correction within twice the limits
+    used: bool  # in the pose graph: it fixes some direction, its correction within twice the
+    # limits and (with consistency_quantile) its disagreement within that quantile
 
 
 @dataclass(frozen=True)
@@ -141,6 +149,11 @@ class MultiwayIcp:
     noise_growth_m_per_m2: float = 0.001
     marker_sigma_m: float = 0.001  # the marker poses' weight against ICP's (see above)
     marker_sigma_deg: float = 0.05
+    # None: no consistency check. A probability: a pair whose disagreement with the marker poses
+    # lies beyond this quantile of its chi-square distribution stays out of the graph. Meant for
+    # a prior that states the markers' real accuracy; with a prior firmer than the markers are
+    # good, it would refuse the very corrections ICP is there to make.
+    consistency_quantile: float | None = None
     results_: dict[str, SensorIcpResult] = field(default_factory=dict, init=False)
     iterations_: list[IcpIteration] = field(default_factory=list, init=False)
     pairs_: list[PairRegistration] = field(default_factory=list, init=False)
@@ -235,12 +248,25 @@ class MultiwayIcp:
         self.iterations_ += [IcpIteration(source_id, target_id, k, rmse, fitness)
                              for k, rmse, fitness in records]
         change_m, change_deg = pose_difference(invert(start) @ transform, np.eye(4))
-        # two sensors each moving by the limit, opposite ways: twice the limit between them
-        used = (constrained > 0 and change_m <= 2 * self.max_translation_m
-                and change_deg <= 2 * self.max_rotation_deg)
+        disagreement = marker_disagreement(transform, start, information,
+                                           self.prior_information())
         _, rmse, fitness = records[-1]
-        return PairRegistration(source_id, target_id, overlap, fitness, rmse, len(records) - 1,
-                                transform, information, constrained, change_m, change_deg, used)
+        pair = PairRegistration(source_id, target_id, overlap, fitness, rmse, len(records) - 1,
+                                transform, information, constrained, disagreement, change_m,
+                                change_deg, used=False)
+        used = (constrained > 0 and self._within_limits(pair)
+                and disagreement <= self._consistency_limit(pair))
+        return dataclasses.replace(pair, used=used)
+
+    def _within_limits(self, pair: PairRegistration) -> bool:
+        # two sensors each moving by the limit, opposite ways: twice the limit between them
+        return (pair.translation_change_m <= 2 * self.max_translation_m
+                and pair.rotation_change_deg <= 2 * self.max_rotation_deg)
+
+    def _consistency_limit(self, pair: PairRegistration) -> float:
+        if self.consistency_quantile is None or pair.constrained_directions == 0:
+            return np.inf
+        return float(chi2.ppf(self.consistency_quantile, pair.constrained_directions))
 
     def _solve_with_safeguards(self, clouds, initial, overlap_before):
         """Solves the graph; while a refined sensor breaks a limit, rejects the worst and solves
@@ -318,7 +344,15 @@ class MultiwayIcp:
     def _unrefined(self, sensor_id, pair_overlaps) -> tuple[str, tuple[float, float]]:
         """Why a sensor kept its marker pose unrefined, and the change its set-aside pairs asked."""
         pairs = self._pairs_of(sensor_id)
-        too_far = [p for p in pairs if p.constrained_directions > 0 and not p.used]
+        set_aside = [p for p in pairs if p.constrained_directions > 0 and not p.used]
+        too_far = [p for p in set_aside if not self._within_limits(p)]
+        if set_aside and not too_far and not any(p.used for p in pairs):
+            worst = max(set_aside, key=lambda p: p.disagreement)
+            other = worst.target_id if worst.source_id == sensor_id else worst.source_id
+            return (f"rejected: ICP against {other} disagrees with the marker poses "
+                    f"(chi-square {worst.disagreement:.0f} with {worst.constrained_directions} "
+                    f"degrees of freedom, limit {self._consistency_limit(worst):.0f})"), (
+                        worst.translation_change_m, worst.rotation_change_deg)
         if too_far and not any(p.used for p in pairs):
             worst = max(too_far, key=lambda p: max(p.translation_change_m / self.max_translation_m,
                                                    p.rotation_change_deg / self.max_rotation_deg))
@@ -387,6 +421,27 @@ def icp_iterations(source: Surface, target: Surface, target_from_source: np.ndar
                                                  _lever_m(points), degenerate_ratio)
     information = ((basis * eigenvalues) @ basis.T) * np.outer(scale, scale)
     return transform, records, information, len(eigenvalues)
+
+
+def marker_disagreement(icp_target_from_source: np.ndarray, marker_target_from_source: np.ndarray,
+                        information: np.ndarray, prior_information: np.ndarray) -> float:
+    """How far ICP's relative pose lies from the markers', in their combined uncertainty:
+
+        d2 = e^T (H^-1 + 2 P^-1)^-1 e   in the directions H fixes,
+        e = lin(T_icp^-1 T_marker)      (a motion of the source frame, as H's)
+
+    H the pair's information, P the markers' information on each of the two sensor poses.
+    Chi-square with as many degrees of freedom as H fixes directions when both are right."""
+    error = to_vector(invert(icp_target_from_source) @ marker_target_from_source)
+    eigenvalues, vectors = np.linalg.eigh(information)
+    fixed = eigenvalues > 1e-12 * max(eigenvalues.max(), 1e-300)
+    if not fixed.any():
+        return 0.0
+    basis = vectors[:, fixed]
+    covariance = (np.diag(1.0 / eigenvalues[fixed])
+                  + basis.T @ (2.0 * np.linalg.inv(prior_information)) @ basis)
+    projected = basis.T @ error
+    return float(projected @ np.linalg.solve(covariance, projected))
 
 
 def fixed_directions(information: np.ndarray, lever_m: float, degenerate_ratio: float

@@ -41,6 +41,10 @@ CLOUD_STRIDE = 2  # every second depth row and column: ICP downsamples to voxels
 # worsened the median by up to 2 mm).
 MARKER_PRIOR_SIGMA_M = 0.0002
 MARKER_PRIOR_SIGMA_DEG = 0.01
+# With markers that good, an ICP pair far outside its own information and that prior has gone
+# wrong (on avenue 5, three of eleven pairs were 35-67 mm off the truth along nearly free
+# directions, and ICP worsened the joint fit's median 0.51 -> 1.30 mm; without them 0.83).
+ICP_CONSISTENCY_QUANTILE = 0.999
 
 
 class CalibrationError(ValueError):
@@ -90,7 +94,8 @@ class RigCalibration:
         self.target = target
         self.detector = detector if detector is not None else _default_detector(target)
         self.icp = icp if icp is not None else MultiwayIcp(
-            marker_sigma_m=MARKER_PRIOR_SIGMA_M, marker_sigma_deg=MARKER_PRIOR_SIGMA_DEG)
+            marker_sigma_m=MARKER_PRIOR_SIGMA_M, marker_sigma_deg=MARKER_PRIOR_SIGMA_DEG,
+            consistency_quantile=ICP_CONSISTENCY_QUANTILE)
 
     def detect(self, color_frames) -> tuple[ImageDetections, ...]:
         """Markers in each (1080, 1920, 3) BGR frame."""

@@ -10,7 +10,7 @@ import pytest
 
 from calib.depth_geometry import depth_points_m
 from calib.floor import FloorFit, fit_floor, level_world, plane_least_squares
-from calib.icp import MultiwayIcp, voxel_centroids
+from calib.icp import MultiwayIcp, marker_disagreement, voxel_centroids
 from calib.rigid import apply, from_vector, invert, kabsch, pose_difference, rotation_angle_deg
 from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
@@ -230,6 +230,48 @@ def test_a_gross_marker_error_is_left_alone(avenue, marker_poses, error):
     assert np.array_equal(k6.world_from_sensor, poses["K6"])
     assert k6.reason.startswith(("rejected", "not refined"))
     _assert_others_unharmed(icp, marker_poses, avenue[1], "K6")
+
+
+def test_marker_disagreement_is_chi_square_in_the_fixed_directions():
+    """Errors drawn from the combined uncertainty of ICP (rank-5 information, as a floor and a
+    wall give) and the markers' prior: d2 averages the 5 degrees of freedom; an error along
+    the free direction costs nothing."""
+    rng = np.random.default_rng(3)
+    basis = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    information = (basis[:, :5] * [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T
+    prior = np.diag([np.radians(0.05) ** -2.0] * 3 + [0.001 ** -2.0] * 3)
+    covariance = (basis[:, :5] / [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T + 2 * np.linalg.inv(
+        prior)
+    icp_pose = from_vector(np.array([0.1, -0.2, 0.3, 1.0, 2.0, 0.5]))
+    d2 = [marker_disagreement(icp_pose, icp_pose @ from_vector(error), information, prior)
+          for error in rng.multivariate_normal(np.zeros(6), covariance, size=4000)]
+    in_fixed = basis[:, :5] @ basis[:, :5].T
+    d2_fixed_only = [marker_disagreement(icp_pose, icp_pose @ from_vector(in_fixed @ error),
+                                         information, prior)
+                     for error in rng.multivariate_normal(np.zeros(6), covariance, size=4000)]
+    assert np.mean(d2_fixed_only) == pytest.approx(5.0, rel=0.06)
+    assert np.mean(d2) == pytest.approx(5.0, rel=0.06)
+    free = from_vector(1e-3 * basis[:, 5])
+    assert marker_disagreement(icp_pose, icp_pose @ free, information, prior) < 1e-6
+
+
+def test_a_pair_that_disagrees_with_firm_markers_stays_out(avenue):
+    """Markers stated good to 1 mm and 0.05° (the default prior), all true but K6's, 1 cm too
+    high: ICP's pairs with K6 disagree beyond their chi-square limit and stay out, K6 keeps its
+    marker pose and says why, and the others stay where the markers put them."""
+    clouds, truth = avenue
+    poses = _lifted(truth, "K6", 0.01)
+    icp = MultiwayIcp(consistency_quantile=0.999).refine(clouds, poses)
+    k6 = icp.results_["K6"]
+    print(k6.reason)
+    assert not k6.accepted and np.array_equal(k6.world_from_sensor, poses["K6"])
+    assert k6.reason.startswith("rejected: ICP against") and "disagrees" in k6.reason
+    assert all(not p.used for p in icp.pairs_ if "K6" in (p.source_id, p.target_id))
+    assert any(p.used for p in icp.pairs_ if "K6" not in (p.source_id, p.target_id))
+    for sensor_id, result in icp.results_.items():
+        if sensor_id != "K6":
+            moved_m, turned_deg = pose_difference(result.world_from_sensor, truth[sensor_id])
+            assert moved_m < 0.001 and turned_deg < 0.05, (sensor_id, moved_m, turned_deg)
 
 
 def test_sensors_without_overlap_are_left_alone(avenue, marker_poses):
