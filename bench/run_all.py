@@ -59,14 +59,20 @@ def run_one(name: str, script: str, arguments: list[str]) -> dict:
 
 
 def last_result(name: str) -> dict | None:
+    """This machine's last run of a benchmark (bench/results/, not committed), else its report
+    in the committed bench/results.json, so that --only on a fresh checkout keeps the rest."""
     path = RESULTS / f"{name}.json"
-    if not path.is_file():
+    if path.is_file():
+        result = json.loads(path.read_text())
+        if name == "capture_clients":
+            result = capture_clients_report(result)
+        result.setdefault("notes", []).append("from an earlier run (not rerun with --only)")
+        return result
+    committed = BENCH / "results.json"
+    if not committed.is_file():
         return None
-    result = json.loads(path.read_text())
-    if name == "capture_clients":
-        result = capture_clients_report(result)
-    result.setdefault("notes", []).append("from an earlier run (not rerun with --only)")
-    return result
+    reports = json.loads(committed.read_text()).get("results", [])
+    return next((r for r in reports if r.get("name") == name), None)
 
 
 def capture_clients_report(raw: dict) -> dict:
