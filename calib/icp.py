@@ -258,6 +258,20 @@ class MultiwayIcp:
                 and disagreement <= self._consistency_limit(pair))
         return dataclasses.replace(pair, used=used)
 
+    def pair_verdict(self, pair: PairRegistration) -> str:
+        """One line: whether a pair went into the pose graph, and if not, why."""
+        if pair.constrained_directions == 0:
+            return "left out: its surfaces fix no direction"
+        if not self._within_limits(pair):
+            return (f"left out: asks {1000 * pair.translation_change_m:.1f} mm and "
+                    f"{pair.rotation_change_deg:.2f}° (limit twice {self.max_translation_m:.3f} "
+                    f"m, {self.max_rotation_deg:.2f}°)")
+        limit = self._consistency_limit(pair)
+        if pair.disagreement > limit:
+            return (f"left out: disagrees with the marker poses (chi-square "
+                    f"{pair.disagreement:.0f}, limit {limit:.0f})")
+        return "used"
+
     def _within_limits(self, pair: PairRegistration) -> bool:
         # two sensors each moving by the limit, opposite ways: twice the limit between them
         return (pair.translation_change_m <= 2 * self.max_translation_m

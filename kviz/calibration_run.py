@@ -216,6 +216,21 @@ def calibration_json(session: SessionCalibration) -> dict:
     }
 
 
+def icp_pair_lines(result: RigCalibration) -> list[str]:
+    """The ICP pairs as a Markdown table: what each fixed and asked, and whether it was used."""
+    lines = ["## ICP pairs", "",
+             "| pair | overlap | directions fixed | asks mm | asks deg | chi-square | verdict |",
+             "|---|---|---|---|---|---|---|"]
+    for pair in result.icp_.pairs_:
+        lines.append(f"| {pair.source_id} - {pair.target_id} | {pair.overlap_before:.2f} | "
+                     f"{pair.constrained_directions} | {1000 * pair.translation_change_m:.1f} | "
+                     f"{pair.rotation_change_deg:.3f} | {pair.disagreement:.1f} | "
+                     f"{result.icp.pair_verdict(pair)} |")
+    if not result.icp_.pairs_:
+        lines.append("| (no two sensors overlap enough) | | | | | | |")
+    return lines
+
+
 def summary_markdown(session: SessionCalibration) -> str:
     figures = sensor_figures(session)
     lines = [f"# Calibration of {session.session_dir.name}", "",
@@ -227,7 +242,8 @@ def summary_markdown(session: SessionCalibration) -> str:
         lines.append(f"| {sensor_id} | {', '.join(map(str, f['markers_seen']))} | "
                      f"{' - '.join(f['path'])} | {1000 * f['marker_rmse_m']:.2f} | {icp_mm} | "
                      f"{f['icp_note']} |")
-    lines += ["", f"Floor plane RMS: {1000 * session.result.floor_.rmse_m:.1f} mm."]
+    lines += ["", f"Floor plane RMS: {1000 * session.result.floor_.rmse_m:.1f} mm.", "",
+              *icp_pair_lines(session.result)]
     if session.result.notes_:
         lines += ["", "## Notes", *[f"- {n}" for n in session.result.notes_]]
     return "\n".join(lines) + "\n"

@@ -14,7 +14,13 @@ from calib.depth_geometry import project
 from calib.rig_calibration import STAGES, RigCalibration, TargetSpec, pose_errors
 from capture.sim.scenario import scenario_from_dict
 from kviz.calibration_file import calibration_path, read_calibration
-from kviz.calibration_run import calibrate_session, capture_files, read_captures, read_target
+from kviz.calibration_run import (
+    calibrate_session,
+    capture_files,
+    read_captures,
+    read_target,
+    summary_markdown,
+)
 from kviz.calibration_truth import true_rig_in_origin_marker, true_rig_in_world
 from kviz.cli import main
 from kviz.errors import KvizError
@@ -74,6 +80,18 @@ def test_calibrated_rig_matches_the_true_rig(session, calibrated):
     for marker_id, pose in calibrated.result.world_from_marker_.items():
         position_m, rotation_deg = rigid.pose_difference(pose, true_markers[marker_id])
         assert position_m < 0.005 and rotation_deg < 0.2, marker_id
+
+
+def test_the_summary_lists_every_icp_pair_with_its_verdict(calibrated):
+    summary = summary_markdown(calibrated)
+    pairs = calibrated.result.icp_.pairs_
+    assert pairs and "## ICP pairs" in summary
+    for pair in pairs:
+        row = next(line for line in summary.splitlines()
+                   if line.startswith(f"| {pair.source_id} - {pair.target_id} |"))
+        verdict = row.rstrip(" |").rsplit("| ", 1)[1]
+        assert (verdict == "used") == pair.used, row
+        assert f"| {pair.constrained_directions} |" in row
 
 
 def test_world_is_levelled_on_the_floor(calibrated):
