@@ -16,6 +16,7 @@ Every stage's poses are given in the final world frame, so that they can be comp
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -198,7 +199,8 @@ class RigCalibration:
                 why = ("no marker usable (" + "; ".join(self.unused_[capture.sensor_id]) + ")"
                        if seen else f"no marker detected in its {len(capture.detections)} "
                                     "colour frames")
-                raise CalibrationError(f"{capture.sensor_id}: {why}")
+                raise CalibrationError(f"{capture.sensor_id}: {why}"
+                                       + _rejections_note(capture.detections))
 
     def _world_frame(self, clouds: dict[str, np.ndarray],
                      origin_from_sensor: dict[str, np.ndarray]) -> tuple[FloorFit, np.ndarray]:
@@ -210,6 +212,17 @@ class RigCalibration:
         normal_marker, offset_marker = floor_in_frame(
             rigid.invert(WORLD_FROM_ORIGIN_MARKER), floor.normal, -floor.offset_m)
         return floor, floor_world_from_marker(normal_marker, offset_marker)
+
+
+def _rejections_note(frames: tuple[ImageDetections, ...]) -> str:
+    """'; candidates rejected: <reason> in k of n frames, ...' (a marker the detector found
+    but refused, e.g. cut off by the image border, is often why a sensor has none), or ''."""
+    frames_with = Counter(reason for frame in frames
+                          for reason in {r.reason for r in frame.rejected})
+    if not frames_with:
+        return ""
+    return "; candidates rejected: " + ", ".join(
+        f"{reason} in {k} of {len(frames)} frames" for reason, k in frames_with.most_common(3))
 
 
 def _default_detector(target: TargetSpec):

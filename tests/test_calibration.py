@@ -11,6 +11,7 @@ import pytest
 
 from calib import rigid
 from calib.depth_geometry import project
+from calib.marker_model import RejectedCandidate
 from calib.rig_calibration import STAGES, RigCalibration, TargetSpec, pose_errors
 from capture.sim.scenario import scenario_from_dict
 from kviz.calibration_file import calibration_path, read_calibration
@@ -154,6 +155,18 @@ def test_a_sensor_without_markers_is_named(captures):
         if c.sensor_id == "K5" else c for c in captures]
     with pytest.raises(ValueError, match=r"^K5: no marker detected in its 20 colour frames"):
         RigCalibration(TargetSpec()).calibrate(blind)
+
+
+def test_a_sensor_whose_only_marker_touches_the_border_says_so(captures):
+    # avenue seed 101: K5 sees marker 3 only cut off at the image border, marker 2 out of range
+    cut = [dataclasses.replace(c, detections=tuple(
+        dataclasses.replace(d, detections=(), rejected=(RejectedCandidate(
+            np.zeros((4, 2)), "touches the image border (may be cut off)"),))
+        for d in c.detections)) if c.sensor_id == "K5" else c for c in captures]
+    with pytest.raises(ValueError, match=r"^K5: no marker detected in its 20 colour frames; "
+                                         r"candidates rejected: touches the image border "
+                                         r"\(may be cut off\) in 20 of 20 frames$"):
+        RigCalibration(TargetSpec()).calibrate(cut)
 
 
 def test_a_disconnected_graph_names_the_groups(captures):
