@@ -441,21 +441,39 @@ def marker_disagreement(icp_target_from_source: np.ndarray, marker_target_from_s
                         information: np.ndarray, prior_information: np.ndarray) -> float:
     """How far ICP's relative pose lies from the markers', in their combined uncertainty:
 
-        d2 = e^T (H^-1 + 2 P^-1)^-1 e   in the directions H fixes,
+        d2 = e^T (H^-1 + C)^-1 e   in the directions H fixes,
         e = lin(T_icp^-1 T_marker)      (a motion of the source frame, as H's)
+        C = P^-1 + Ad P^-1 Ad^T,   Ad = Ad(T_marker^-1)
 
-    H the pair's information, P the markers' information on each of the two sensor poses.
-    Chi-square with as many degrees of freedom as H fixes directions when both are right."""
+    H the pair's information, P the markers' information on each sensor pose (in its own
+    frame): the source's error as it is, the target's carried into the source frame, where its
+    turn moves the source by the lever arm between them. Chi-square with as many degrees of
+    freedom as H fixes directions when both are right."""
     error = to_vector(invert(icp_target_from_source) @ marker_target_from_source)
     eigenvalues, vectors = np.linalg.eigh(information)
     fixed = eigenvalues > 1e-12 * max(eigenvalues.max(), 1e-300)
     if not fixed.any():
         return 0.0
     basis = vectors[:, fixed]
-    covariance = (np.diag(1.0 / eigenvalues[fixed])
-                  + basis.T @ (2.0 * np.linalg.inv(prior_information)) @ basis)
+    prior_covariance = np.linalg.inv(prior_information)
+    adjoint = _adjoint(invert(marker_target_from_source))
+    relative = prior_covariance + adjoint @ prior_covariance @ adjoint.T
+    covariance = np.diag(1.0 / eigenvalues[fixed]) + basis.T @ relative @ basis
     projected = basis.T @ error
     return float(projected @ np.linalg.solve(covariance, projected))
+
+
+def _adjoint(transform: np.ndarray) -> np.ndarray:
+    """6x6 adjoint of a rigid motion on (rotation, translation) vectors:
+    T exp(x) T^-1 = exp(Ad x), Ad = [[R, 0], [[t]x R, R]]."""
+    rotation, translation = transform[:3, :3], transform[:3, 3]
+    skew = np.array([[0.0, -translation[2], translation[1]],
+                     [translation[2], 0.0, -translation[0]],
+                     [-translation[1], translation[0], 0.0]])
+    adjoint = np.zeros((6, 6))
+    adjoint[:3, :3] = adjoint[3:, 3:] = rotation
+    adjoint[3:, :3] = skew @ rotation
+    return adjoint
 
 
 def fixed_directions(information: np.ndarray, lever_m: float, degenerate_ratio: float

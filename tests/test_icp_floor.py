@@ -12,6 +12,7 @@ from calib.depth_geometry import depth_points_m
 from calib.floor import FloorFit, fit_floor, level_world, plane_least_squares
 from calib.icp import MultiwayIcp, marker_disagreement, voxel_centroids
 from calib.rigid import apply, from_vector, invert, kabsch, pose_difference, rotation_angle_deg
+from calib.rigid import to_vector as rigid_vector
 from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
 from capture.sim.scenario import avenue_markers, avenue_sensors
@@ -234,15 +235,23 @@ def test_a_gross_marker_error_is_left_alone(avenue, marker_poses, error):
 
 def test_marker_disagreement_is_chi_square_in_the_fixed_directions():
     """Errors drawn from the combined uncertainty of ICP (rank-5 information, as a floor and a
-    wall give) and the markers' prior: d2 averages the 5 degrees of freedom; an error along
-    the free direction costs nothing."""
+    wall give) and the two sensors' marker poses (the target's turn, 2.3 m away, moves the
+    source): d2 averages the 5 degrees of freedom; an error along the free direction costs
+    nothing."""
     rng = np.random.default_rng(3)
     basis = np.linalg.qr(rng.normal(size=(6, 6)))[0]
     information = (basis[:, :5] * [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T
     prior = np.diag([np.radians(0.05) ** -2.0] * 3 + [0.001 ** -2.0] * 3)
-    covariance = (basis[:, :5] / [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T + 2 * np.linalg.inv(
-        prior)
     icp_pose = from_vector(np.array([0.1, -0.2, 0.3, 1.0, 2.0, 0.5]))
+    # the target's marker error, carried into the source frame by simulation: two noisy poses
+    rotation_sd, translation_sd = np.radians(0.05), 0.001
+    target_errors = [from_vector(np.concatenate([rng.normal(0, rotation_sd, 3),
+                                                 rng.normal(0, translation_sd, 3)]))
+                     for _ in range(4000)]
+    carried = np.array([rigid_vector(invert(icp_pose) @ invert(error) @ icp_pose)
+                        for error in target_errors])
+    covariance = ((basis[:, :5] / [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T
+                  + np.linalg.inv(prior) + np.cov(carried.T))
     d2 = [marker_disagreement(icp_pose, icp_pose @ from_vector(error), information, prior)
           for error in rng.multivariate_normal(np.zeros(6), covariance, size=4000)]
     in_fixed = basis[:, :5] @ basis[:, :5].T
@@ -256,11 +265,11 @@ def test_marker_disagreement_is_chi_square_in_the_fixed_directions():
 
 
 def test_a_pair_that_disagrees_with_firm_markers_stays_out(avenue):
-    """Markers stated good to 1 mm and 0.05° (the default prior), all true but K6's, 1 cm too
+    """Markers stated good to 1 mm and 0.05° (the default prior), all true but K6's, 3 cm too
     high: ICP's pairs with K6 disagree beyond their chi-square limit and stay out, K6 keeps its
     marker pose and says why, and the others stay where the markers put them."""
     clouds, truth = avenue
-    poses = _lifted(truth, "K6", 0.01)
+    poses = _lifted(truth, "K6", 0.03)
     icp = MultiwayIcp(consistency_quantile=0.999).refine(clouds, poses)
     k6 = icp.results_["K6"]
     print(k6.reason)
