@@ -11,11 +11,14 @@ calibrated world convention, into which the true rig is put by the true origin m
 floor (kviz.calibration_truth); levelling on the floor removes marker 1's tilt error.
 Targets (issue 5): position median <= 3 mm, max <= 10 mm;
 orientation median <= 0.2 deg, max <= 0.5 deg; no stage worse than the one before; <= 15 s.
+At the end, per rig layout: the mean of each stage's median and how often a stage's median
+is above the one before (`--seeds $(seq 101 114)` for a larger sample).
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import sys
 import tempfile
 import time
@@ -29,6 +32,7 @@ from calib.rig_calibration import STAGES, pose_errors
 from capture.sim.scenario import scenario_from_dict
 from kviz.calibration_run import calibrate_session, read_target
 from kviz.calibration_truth import true_rig_in_origin_marker, true_rig_in_world
+from kviz.errors import KvizError
 from kviz.sim_session import simulate
 
 
@@ -69,17 +73,37 @@ def main() -> None:
     print("| rig | seed | stage | position median mm | max mm | orientation median deg | "
           "max deg | calibrate s | longest path |")
     print("|---|---|---|---|---|---|---|---|---|")
+    medians: dict[str, list[dict[str, float]]] = {}
     with tempfile.TemporaryDirectory() as folder:
         for preset in args.presets:
             for seed in args.seeds:
                 session = simulate_rig(Path(folder), preset, seed)
-                rows, seconds, path = stage_rows(session)
+                try:
+                    rows, seconds, path = stage_rows(session)
+                except KvizError as error:  # a rig the calibration refuses: say why, go on
+                    print(f"| {preset} | {seed} | {error} |", flush=True)
+                    continue
+                medians.setdefault(preset, []).append(
+                    {row["stage"]: row["pos_median_mm"] for row in rows})
                 for row in rows:
                     last = row["stage"] == "world"
                     print(f"| {preset} | {seed} | {row['stage']} | {row['pos_median_mm']:.2f} | "
                           f"{row['pos_max_mm']:.2f} | {row['rot_median_deg']:.3f} | "
                           f"{row['rot_max_deg']:.3f} | {f'{seconds:.1f}' if last else ''} | "
                           f"{path if last else ''} |", flush=True)
+    for preset, per_rig in medians.items():
+        print(ordering_summary(preset, per_rig))
+
+
+def ordering_summary(preset: str, per_rig: list[dict[str, float]]) -> str:
+    """The mean over rigs of each stage's median, and on how many rigs a stage's median is
+    above the one before it."""
+    stages = [*STAGES, "world"]
+    means = ", ".join(f"{s} {np.mean([r[s] for r in per_rig]):.2f}" for s in stages)
+    worse = ", ".join(f"{after} above {before} on {sum(r[after] > r[before] for r in per_rig)}"
+                      for before, after in itertools.pairwise(STAGES))
+    return (f"\n{preset}, {len(per_rig)} rigs: mean of the position medians (mm) {means}; "
+            f"{worse} of {len(per_rig)}")
 
 
 if __name__ == "__main__":
