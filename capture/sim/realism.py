@@ -16,7 +16,8 @@ GIST-paced walkers (speed 0.85-1.0 m/s, a crossing every 0.60-0.67 s) from the p
 only the frames with a body, world frame through the true sensor poses.
 
 A second table puts the simulated rig through kviz's gait pipeline the paper's way (equal-
-weight mean of Tracked joints, gait.pipeline with FusionMethod.PAPER), all six sensors and the
+weight mean of Tracked joints, gait.pipeline with FusionMethod.PAPER, each foot placed where its
+ankle is at the crossing, as `kviz study`'s paper variant), all six sensors and the
 left three, for the paper's subjects (scenario.default_subjects), and compares each step with the
 same pipeline run on the true joints: the error SDs beside the paper's (RPC / 1.96, Tables
 2 and 3).
@@ -49,6 +50,7 @@ from gait.extract import GaitExtractor
 from gait.pipeline import AnalysisOptions, FusionMethod, ResidualOffsets, SensorSkeletons, analyse
 from gait.resample import GRID_RATE_HZ, resample, time_grid
 from gait.smoothing import lowpass
+from gait.steps import PlacementRule
 from gait.time_offsets import estimate_pair_offset
 from gait.walking_frame import WalkingFrame, walking_frame
 from kviz.paper_tables import TABLE_2, TABLE_3, single_step_rpc
@@ -424,7 +426,10 @@ def paper_walk(subject: SubjectSpec, rng: np.random.Generator, model: KinectMode
 def paper_agreement(n_walks: int, seed: int) -> dict[tuple[str, str, str], np.ndarray]:
     """(sensors, parameter, side) -> errors (m) of single steps against the truth."""
     model, errors = KinectModel(), {}
-    options = AnalysisOptions(fusion=FusionMethod.PAPER, residual_offsets=ResidualOffsets.IGNORE)
+    # the paper's whole method, as `kviz study`'s paper variant: equal-weight fusion, each foot
+    # placed where its ankle is at the crossing
+    options = AnalysisOptions(fusion=FusionMethod.PAPER, residual_offsets=ResidualOffsets.IGNORE,
+                              placement=PlacementRule.AT_CROSSING)
     for k, subject in enumerate(default_subjects(n_walks, seed)):
         sensors, truth = paper_walk(subject, np.random.default_rng([seed, 1000 + k]), model)
         true_steps = analyse([truth], options).gait.steps_
