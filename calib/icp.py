@@ -254,12 +254,14 @@ class MultiwayIcp:
         pair = PairRegistration(source_id, target_id, overlap, fitness, rmse, len(records) - 1,
                                 transform, information, constrained, disagreement, change_m,
                                 change_deg, used=False)
-        used = (constrained > 0 and self._within_limits(pair)
-                and disagreement <= self._consistency_limit(pair))
-        return dataclasses.replace(pair, used=used)
+        return dataclasses.replace(pair, used=self._refusal(pair) is None)
 
     def pair_verdict(self, pair: PairRegistration) -> str:
         """One line: whether a pair went into the pose graph, and if not, why."""
+        return self._refusal(pair) or "used"
+
+    def _refusal(self, pair: PairRegistration) -> str | None:
+        """Why a pair stays out of the pose graph, or None: the one rule for `used`."""
         if pair.constrained_directions == 0:
             return "left out: its surfaces fix no direction"
         if not self._within_limits(pair):
@@ -270,7 +272,7 @@ class MultiwayIcp:
         if pair.disagreement > limit:
             return (f"left out: disagrees with the marker poses (chi-square "
                     f"{pair.disagreement:.0f}, limit {limit:.0f})")
-        return "used"
+        return None
 
     def _within_limits(self, pair: PairRegistration) -> bool:
         # two sensors each moving by the limit, opposite ways: twice the limit between them
