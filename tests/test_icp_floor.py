@@ -11,8 +11,15 @@ import pytest
 from calib.depth_geometry import depth_points_m
 from calib.floor import FloorFit, fit_floor, level_world, plane_least_squares
 from calib.icp import MultiwayIcp, marker_disagreement, voxel_centroids
-from calib.rigid import apply, from_vector, invert, kabsch, pose_difference, rotation_angle_deg
-from calib.rigid import to_vector as rigid_vector
+from calib.rigid import (
+    apply,
+    from_vector,
+    invert,
+    kabsch,
+    pose_difference,
+    rotation_angle_deg,
+    to_vector,
+)
 from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
 from capture.sim.scenario import avenue_markers, avenue_sensors
@@ -248,7 +255,7 @@ def test_marker_disagreement_is_chi_square_in_the_fixed_directions():
     target_errors = [from_vector(np.concatenate([rng.normal(0, rotation_sd, 3),
                                                  rng.normal(0, translation_sd, 3)]))
                      for _ in range(4000)]
-    carried = np.array([rigid_vector(invert(icp_pose) @ invert(error) @ icp_pose)
+    carried = np.array([to_vector(invert(icp_pose) @ invert(error) @ icp_pose)
                         for error in target_errors])
     covariance = ((basis[:, :5] / [1e4, 1e5, 1e6, 1e7, 1e8]) @ basis[:, :5].T
                   + np.linalg.inv(prior) + np.cov(carried.T))
