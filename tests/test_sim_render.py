@@ -157,6 +157,27 @@ def test_every_banner_found_in_the_avenue_lies_on_its_true_corners(avenue_scene)
     assert matched == 4  # markers 1 and 2, each by K1 and by K2
 
 
+def test_distant_prints_show_their_edges_where_they_are(avenue_scene):
+    """The four prints the avenue's far sensors see at 3.8-3.9 m (about 80 px wide): with one
+    bilinear sample per pixel of a texture two texels a pixel across, their corners lay up to
+    0.19 px off, the same in every capture, and turned those sensors' marker poses by 0.03°
+    about the print's normal; a pixel that averages its area puts them within 0.1 px."""
+    checked = 0
+    for k, sensor in enumerate(avenue_sensors()[2:], start=2):
+        pose = look_at(sensor.position_m, sensor.look_at_m)
+        image = ColorCamera(avenue_scene, pose, rng=np.random.default_rng(k)).render(
+            np.random.default_rng(10 + k))
+        banners = detect_banners(image)
+        for marker in avenue_markers():
+            if not 3.0 < np.linalg.norm(np.subtract(marker.position_m, sensor.position_m)) < 4.5:
+                continue
+            truth = project_color(marker_corners_m(marker), pose)
+            error_px = min(np.linalg.norm(found - truth, axis=1).max() for found in banners)
+            assert error_px < 0.1, (sensor, marker.id, error_px)
+            checked += 1
+    assert checked == 4
+
+
 def test_a_floor_pixel_back_projects_onto_the_floor():
     pose = look_at((5.0, 0.0, 1.0), (3.0, 0.0, 0.0))  # the clear walkway ahead, no boards
     camera = DepthCamera(build_scene(), pose)

@@ -25,6 +25,7 @@ from kviz.vocabulary import COLOR_INTRINSICS
 PRINT_FACE = 5  # face code of a board box's +z face: the print
 FLOOR_TILE_M = 0.5  # (assumed) floor tiles with darker grout lines
 GROUT_M = 0.006
+PRINT_SUPERSAMPLE = 4  # samples per pixel side of a marker print
 
 
 class ColorCamera:
@@ -100,7 +101,8 @@ class ColorCamera:
 
     def _print_markers(self, albedo, prim, face) -> None:
         """Warp each board's print (the LiveScan3D image with its white margin) into the
-        pixels where the print is the nearest surface."""
+        pixels where the print is the nearest surface, each pixel the mean of
+        PRINT_SUPERSAMPLE^2 samples (a pixel integrates its area, as a camera's does)."""
         for board in self.scene.boards:
             corners = project(board.outer_corners_m, self.camera.world_from_camera,
                               COLOR_INTRINSICS)
@@ -111,17 +113,30 @@ class ColorCamera:
             mask = (prim[rect] == board.box_index + 1) & (face[rect] == PRINT_FACE)
             if not mask.any():
                 continue
-            texture = print_texture(board, np.linalg.norm(corners[1] - corners[0]))
-            height, width = texture.shape
-            source = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5],
-                               [-0.5, height - 0.5]], dtype=np.float32)
-            target = (corners - [rect[1].start, rect[0].start]).astype(np.float32)
-            homography = cv2.getPerspectiveTransform(source, target)
             size = (rect[1].stop - rect[1].start, rect[0].stop - rect[0].start)
-            warped = cv2.warpPerspective(texture, homography, size, flags=cv2.INTER_LINEAR,
-                                         borderMode=cv2.BORDER_REPLICATE)
+            corners_in_rect = corners - [rect[1].start, rect[0].start]
+            coverage = _supersampled_print(board, corners_in_rect, size)
             ink, paper = self.spec.ink_albedo, self.spec.paper_albedo
-            albedo[:, rect[0], rect[1]][:, mask] = ink + (paper - ink) * warped[mask]
+            albedo[:, rect[0], rect[1]][:, mask] = ink + (paper - ink) * coverage[mask]
+
+
+def _supersampled_print(board, corners_px: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(h, w) print reflectance over a pixel window whose origin is pixel (0, 0), from the
+    print's outer corners in that window: warped at PRINT_SUPERSAMPLE x the resolution, then
+    averaged over each pixel's samples. A single bilinear sample per pixel of a texture up to
+    two texels a pixel across put the edges of distant prints up to 0.15 px off, the same way
+    in every capture (docs/simulator-scene.md)."""
+    s = PRINT_SUPERSAMPLE
+    # pixel centre x of the window is sample centre (x + 0.5) s - 0.5
+    corners_fine = ((corners_px + 0.5) * s - 0.5).astype(np.float32)
+    texture = print_texture(board, s * float(np.linalg.norm(corners_px[1] - corners_px[0])))
+    height, width = texture.shape
+    source = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5],
+                       [-0.5, height - 0.5]], dtype=np.float32)
+    homography = cv2.getPerspectiveTransform(source, corners_fine)
+    fine = cv2.warpPerspective(texture, homography, (size[0] * s, size[1] * s),
+                               flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return fine.reshape(size[1], s, size[0], s).mean(axis=(1, 3))
 
 
 def _room_normals() -> np.ndarray:
