@@ -95,15 +95,23 @@ def main() -> None:
         print(ordering_summary(preset, per_rig))
 
 
+ORDERING_TOLERANCE_MM = 0.005  # the table's precision: a stage that changed nothing is not worse
+
+
 def ordering_summary(preset: str, per_rig: list[dict[str, float]]) -> str:
     """The mean over rigs of each stage's median, and on how many rigs a stage's median is
-    above the one before it."""
+    above the one before it by more than the table shows (a joint fit with no redundant
+    observation returns the path's poses to within ~1e-6 mm)."""
     stages = [*STAGES, "world"]
     means = ", ".join(f"{s} {np.mean([r[s] for r in per_rig]):.2f}" for s in stages)
-    worse = ", ".join(f"{after} above {before} on {sum(r[after] > r[before] for r in per_rig)}"
-                      for before, after in itertools.pairwise(STAGES))
+
+    def worse(before: str, after: str) -> int:
+        return sum(r[after] > r[before] + ORDERING_TOLERANCE_MM for r in per_rig)
+
+    worse_counts = ", ".join(f"{after} above {before} on {worse(before, after)}"
+                             for before, after in itertools.pairwise(STAGES))
     return (f"\n{preset}, {len(per_rig)} rigs: mean of the position medians (mm) {means}; "
-            f"{worse} of {len(per_rig)}")
+            f"{worse_counts} of {len(per_rig)}")
 
 
 if __name__ == "__main__":

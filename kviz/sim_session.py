@@ -30,6 +30,7 @@ from capture.sim.model import look_at
 from capture.sim.render import DepthCamera
 from capture.sim.scenario import Scenario
 from capture.sim.scene import build_scene, world_from_marker
+from capture.sim.truth import ankle_marker_offsets
 from kviz.files import write_text_atomically
 from kviz.manifest import Manifest, RecordingState, sensor_entry_for, write_manifest
 from kviz.sensor_writer import SensorRrdWriter
@@ -164,9 +165,11 @@ def _write_walk(scenario, poses, staging: Path, subject, index: int, trial: int
         source=f"kviz sim, seed {scenario.seed}",
         notes=("Simulated: the truth of this walk is in ../truth/" + name + "/.",)))
     save_blueprint(capture_blueprint(list(poses)), folder, CAPTURE_BLUEPRINT)
+    ankle_markers = ankle_marker_offsets(rng_for(scenario, subject.id, "ankle markers"),
+                                         scenario.recordings.reference_ankle_marker_sd_m)
     true_step_rows = write_recording_truth(staging, name, recording_id, body, t0_server_s,
                                            clocks, rng_for(scenario, name, "reference"), poses,
-                                           _sim_from_origin_marker(scenario))
+                                           _sim_from_origin_marker(scenario), ankle_markers)
     return folder, true_step_rows
 
 

@@ -30,7 +30,7 @@ from kviz.calibration_file import toml_matrix, toml_value
 from kviz.calibration_truth import calibrated_world_from_sim
 from kviz.sensor_writer import skeleton_annotation_context, transform3d
 from kviz.steps_csv import step_rows, write_steps_csv
-from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS
+from kviz.vocabulary import DEPTH_INTRINSICS, N_JOINTS, Side
 
 TRUTH = "truth"
 TRUTH_RATE_HZ = 30.0
@@ -38,18 +38,25 @@ TRUTH_RATE_HZ = 30.0
 
 def write_recording_truth(session: Path, name: str, recording_id: str, body: WalkingBody,
                           t0_server_s: float, clocks: dict[str, dict], rng,
-                          poses: dict[str, np.ndarray], sim_from_origin_marker: np.ndarray
+                          poses: dict[str, np.ndarray], sim_from_origin_marker: np.ndarray,
+                          ankle_marker_offsets_m: dict[Side, float] | None = None
                           ) -> list[dict]:
     """Writes truth/<walk>/; returns the walk's true steps as steps.csv rows. Poses are in
-    the simulator's world; sim_from_origin_marker places the calibration's origin marker."""
+    the simulator's world; sim_from_origin_marker places the calibration's origin marker;
+    ankle_marker_offsets_m: the reference's misplaced ankle markers (capture/sim/truth.py)."""
     folder = session / TRUTH / name
     folder.mkdir(parents=True)
-    write_reference_c3d(folder / "reference.c3d", body, rng)
+    offsets = ankle_marker_offsets_m or {}
+    write_reference_c3d(folder / "reference.c3d", body, rng, ankle_marker_offsets_m=offsets)
     steps = [_shifted(step, t0_server_s) for step in true_steps(body)]
     rows = step_rows(steps, name, body.subject)
     write_steps_csv(folder / "steps.csv", rows)
     lines = [f"# the reference C3D's clock: t_server = t_c3d + {t0_server_s!r}",
              f"reference_to_server_s = {t0_server_s!r}", ""]
+    if any(offsets.values()):
+        lines += ["# the reference's lateral ankle markers, off the malleolus along the foot",
+                  "[reference_ankle_marker_offsets_m]",
+                  *(f"{side.name.lower()} = {offset!r}" for side, offset in offsets.items()), ""]
     for sensor_id, clock in clocks.items():
         lines.append(f"[clocks.{sensor_id}]")
         lines += [f"{key} = {toml_value(float(value))}" for key, value in clock.items()]

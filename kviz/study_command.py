@@ -12,6 +12,14 @@ from kviz.files import refuse_to_overwrite
 from kviz.progress import progress_bar
 
 REPORT_DIR = "study"
+# The paper's Table 3 subject averages: step length L and R disagree per subject with an SD of
+# 1.56 / 1.71 cm (RPC 3.05 / 3.36) while their mean over both sides does by 0.18 cm (RPC 0.35)
+# and stride length by 0.37 cm: one offset per subject and foot along the walk, of opposite
+# effect on the two sides' steps, in Table 2 alike - not of the Kinect views then. A per-side
+# misplacement of the mocap's ankle markers does exactly that; SD sqrt(1.6^2 / 2) = 1.1 cm,
+# within the 1-13 mm by which surface markers miss foot landmarks on CT (J Foot Ankle Res
+# 2012, 5(Suppl 1):O40). docs/study.md.
+STUDY_ANKLE_MARKER_SD_MM = 11.0
 
 
 def add_study_parsers(commands) -> None:
@@ -35,6 +43,11 @@ def add_study_parsers(commands) -> None:
     sim_study.add_argument("--subjects", type=int, default=10)
     sim_study.add_argument("--walks", type=int, default=10, help="walks per subject")
     sim_study.add_argument("--seed", type=int, default=1)
+    sim_study.add_argument(
+        "--ankle-marker-sd-mm", type=float, default=STUDY_ANKLE_MARKER_SD_MM,
+        help="the reference's lateral ankle markers lie this far (SD) off the malleolus along "
+        "the foot, one draw per subject and side (default %(default)s, from the paper's Table "
+        "3 subject averages; 0: markers exactly on the landmark)")
     _add_study_options(sim_study)
     sim_study.set_defaults(run=run_sim_study_command)
 
@@ -82,7 +95,8 @@ def run_sim_study_command(args) -> int:
     refuse_to_overwrite(args.out, force_flag=False)
     scenario = scenario_from_dict({
         "seed": args.seed, "n_subjects": args.subjects, "rig": {"preset": "avenue"},
-        "recordings": {"trials_per_subject": args.walks, "depth_in_recordings": False},
+        "recordings": {"trials_per_subject": args.walks, "depth_in_recordings": False,
+                       "reference_ankle_marker_sd_m": args.ankle_marker_sd_mm / 1000.0},
     })
     session = simulate(scenario, args.out / "session").session_dir
     write_outputs(calibrate_session(session, read_target(session)))

@@ -272,3 +272,28 @@ def test_kviz_reference_recovers_the_true_steps(references, subject):
         assert abs(float(row["step_length_m"]) - true.step_length_m) < 0.01
         assert abs(float(row["step_width_m"]) - true.step_width_m) < 0.01
         assert abs(float(row["step_time_s"]) - true.step_time_s) < 0.015
+
+
+def test_misplaced_ankle_markers_lengthen_one_sides_steps_and_shorten_the_others(tmp_path):
+    """A left ankle marker stuck 12 mm towards the toes and a right one 8 mm towards the heel
+    put every left placement 12 mm ahead and every right one 8 mm behind: left steps (from a
+    right placement to a left one) 20 mm longer, right steps 20 mm shorter, strides and widths
+    as they were."""
+    offsets = {Side.LEFT: 0.012, Side.RIGHT: -0.008}
+    path = write_reference_c3d(tmp_path / "misplaced.c3d", body(), np.random.default_rng(5),
+                               noise_m=0.0, ankle_marker_offsets_m=offsets)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["reference", str(path), "--json"]) == 0
+    found = json.loads(out.getvalue())["steps"]
+    truth = true_steps(body())
+    assert len(found) == len(truth) >= 8
+    for true in truth:
+        row = next(r for r in found if r["side"] == true.side.value
+                   and abs(float(r["t_s"]) - true.t_s) < 0.1)
+        longer_m = 0.020 if true.side is Side.LEFT else -0.020
+        assert float(row["step_length_m"]) - true.step_length_m == pytest.approx(longer_m,
+                                                                                  abs=0.003)
+        assert abs(float(row["step_width_m"]) - true.step_width_m) < 0.005
+        if true.stride_length_m is not None and np.isfinite(true.stride_length_m):
+            assert abs(float(row["stride_length_m"]) - true.stride_length_m) < 0.005

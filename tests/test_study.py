@@ -3,6 +3,7 @@ recording's clock, the figures behind the tables, the written report and the CLI
 
 import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -139,3 +140,29 @@ def test_the_study_blueprint_in_the_viewer(study, tmp_path):
     # the first variant's Bland-Altman plots: white figures with blue points
     white = (np.abs(image - 255).max(axis=2) < 8).mean()
     assert white > 0.1, f"{white:.0%} white: no plots shown"
+
+
+def test_a_subjects_misplaced_ankle_markers_shift_all_their_walks_reference_steps(tmp_path):
+    """With reference_ankle_marker_sd_m, each subject's two ankle markers sit off the malleolus
+    by one draw for all the subject's walks (truth.toml records it), and every reference left
+    step is longer than the true one by left minus right offset, every right step shorter."""
+    scenario = scenario_from_dict({
+        "seed": 8, "n_subjects": 1, "rig": {"preset": "avenue"},
+        "recordings": {"trials_per_subject": 2, "calibration_frames": 1,
+                       "depth_in_recordings": False, "reference_ankle_marker_sd_m": 0.01},
+    })
+    session = simulate(scenario, tmp_path / "session").session_dir
+    offsets = []
+    for walk in ("S01-walk01", "S01-walk02"):
+        text = (session / "truth" / walk / "truth.toml").read_text()
+        recorded = tomllib.loads(text)["reference_ankle_marker_offsets_m"]
+        offsets.append((recorded["left"], recorded["right"]))
+        truth = read_steps_csv(session / "truth" / walk / "steps.csv")
+        longer_m = recorded["left"] - recorded["right"]
+        assert abs(longer_m) > 0.01  # seed 8 draws -5.7 and +8.8 mm
+        for row in reference_rows(session / walk, "S01"):
+            true = min(truth, key=lambda t: abs(t["t_s"] - row["t_s"]))
+            sign = 1.0 if row["side"] == "L" else -1.0
+            assert row["step_length_m"] - true["step_length_m"] == pytest.approx(
+                sign * longer_m, abs=0.003)
+    assert offsets[0] == offsets[1]

@@ -104,6 +104,10 @@ class RecordingsSpec:
     # Raw 512x424 depth is 0.4 MB a frame: recordings carry every n-th frame's depth (the
     # skeletons keep all 30 Hz), enough to look at, not enough to fill a disk.
     depth_every_n_frames: int = 15
+    # The reference's lateral ankle markers, stuck by hand: each subject's two lie this far (SD)
+    # off the malleolus along the foot, the same for all the subject's walks (docs/
+    # simulator-body.md, "Reference markers").
+    reference_ankle_marker_sd_m: float = 0.0
 
 
 @dataclass(frozen=True)

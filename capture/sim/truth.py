@@ -50,19 +50,22 @@ def true_steps(body: BodyMotion, exclude_first_left_step: bool = True,
 
 
 def write_reference_c3d(path: str | Path, body: WalkingBody, rng: np.random.Generator,
-                        rate_hz: float = REFERENCE_RATE_HZ, noise_m: float = REFERENCE_NOISE_M
-                        ) -> Path:
-    """Writes the reference recording of one walk; returns the path."""
+                        rate_hz: float = REFERENCE_RATE_HZ, noise_m: float = REFERENCE_NOISE_M,
+                        ankle_marker_offsets_m: dict[Side, float] | None = None) -> Path:
+    """Writes the reference recording of one walk; returns the path. ankle_marker_offsets_m:
+    where each lateral ankle marker was stuck, along the foot (+ towards the toes), off the
+    malleolus the simulator puts it on (see `ankle_marker_offsets`)."""
     import ezc3d  # only here: the rest of the simulator never needs it
 
     path = Path(path)
     first_frame = max(math.ceil(body.times_s[0] * rate_hz - 1e-9), 0)
     last_frame = math.floor(body.times_s[-1] * rate_hz + 1e-9)
     times_s = np.arange(first_frame, last_frame + 1) / rate_hz
-    labels = tuple(body.markers_m)
+    markers_m = displaced_ankle_markers(body.markers_m, ankle_marker_offsets_m or {})
+    labels = tuple(markers_m)
     points_mm = np.ones((4, len(labels), len(times_s)))
     for k, label in enumerate(labels):
-        marker = body.markers_m[label]
+        marker = markers_m[label]
         resampled = np.stack([np.interp(times_s, body.times_s, marker[:, axis])
                               for axis in range(3)], axis=1)
         resampled += rng.normal(0.0, noise_m, resampled.shape)
@@ -82,6 +85,27 @@ def write_reference_c3d(path: str | Path, body: WalkingBody, rng: np.random.Gene
     _add_events(c3d, body, rate_hz, first_frame, last_frame)
     c3d.write(str(path))
     return path
+
+
+def ankle_marker_offsets(rng: np.random.Generator, sd_m: float) -> dict[Side, float]:
+    """One subject's misplacement of the two lateral ankle markers along the foot: drawn once
+    per subject, as markers stay on for all of a session's walks."""
+    return {side: float(rng.normal(0.0, sd_m)) if sd_m > 0 else 0.0 for side in Side}
+
+
+def displaced_ankle_markers(markers_m: dict[str, np.ndarray], offsets_m: dict[Side, float]
+                            ) -> dict[str, np.ndarray]:
+    """The markers with each lateral ankle marker moved by its offset along the foot's long
+    axis, heel marker to toe marker (it turns with the foot through the swing)."""
+    moved = dict(markers_m)
+    for side, offset_m in offsets_m.items():
+        letter = side.value
+        if offset_m == 0.0 or f"{letter}ANK" not in moved:
+            continue
+        along = moved[f"{letter}TOE"] - moved[f"{letter}HEE"]
+        along /= np.linalg.norm(along, axis=1, keepdims=True)
+        moved[f"{letter}ANK"] = moved[f"{letter}ANK"] + offset_m * along
+    return moved
 
 
 def _measurements_mm(body: BodyMotion) -> dict[str, float]:
