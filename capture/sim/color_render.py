@@ -124,7 +124,7 @@ def _supersampled_print(board, corners_px: np.ndarray, size: tuple[int, int]) ->
     """(h, w) print reflectance over a pixel window whose origin is pixel (0, 0), from the
     print's outer corners in that window: warped at PRINT_SUPERSAMPLE x the resolution, then
     averaged over each pixel's samples. A single bilinear sample per pixel of a texture up to
-    two texels a pixel across put the edges of distant prints up to 0.15 px off, the same way
+    two texels a pixel across put the corners of distant prints up to 0.19 px off, the same way
     in every capture (docs/simulator-scene.md)."""
     s = PRINT_SUPERSAMPLE
     # pixel centre x of the window is sample centre (x + 0.5) s - 0.5
