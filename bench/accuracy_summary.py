@@ -87,6 +87,8 @@ def main() -> None:
                 rows, targets(rows),
                 [f"kviz sim-study --subjects {subjects} --walks {walks} --seed {args.seed}: "
                  f"{wall_s:.0f} s (simulate, calibrate, analyse four ways, match)",
+                 "the reference's ankle markers off the malleolus by sim-study's default SD "
+                 "(--ankle-marker-sd-mm, docs/study.md)",
                  "paper: Müller et al., Tables 1 and 3 (two-sided), Table 2 (one-sided)"]),
          args.json)
 
