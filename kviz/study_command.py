@@ -101,4 +101,9 @@ def run_sim_study_command(args) -> int:
     session = simulate(scenario, args.out / "session").session_dir
     write_outputs(calibrate_session(session, read_target(session)))
     args.study = session
-    return run_study_command(args)
+    code = run_study_command(args)
+    if not args.json and args.ankle_marker_sd_mm > 0:
+        print(f"the simulated reference's ankle markers sit off the malleolus along the foot by "
+              f"N(0, {args.ankle_marker_sd_mm:g} mm), one draw per subject and side "
+              f"(truth/<walk>/truth.toml); --ankle-marker-sd-mm 0 puts them on it")
+    return code

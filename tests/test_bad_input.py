@@ -40,6 +40,8 @@ def assert_one_line(result, *fragments):
     ('seed = 1\n[[subjects]]\nid = "S01"\nstep_length_m = "long"\n' + RIG, "expected float"),
     ('seed = 1\n[[subjects]]\nid = "S01"\nstep_length_m = -0.7\n' + RIG, "must be > 0"),
     ('seed = 1\nn_subjects = 0\n' + RIG, "no subjects"),
+    ('seed = 1\n' + RIG + 'reference_ankle_marker_sd_m = -0.01\n',
+     "reference_ankle_marker_sd_m must be >= 0"),
     ('seed = 1\n[rig]\n[[rig.sensors]]\nid = "K1"\nposition_m = [0, 1, 3]\n'
      'look_at_m = [0, 1, 0]\n', "sensor K1"),
     ('seed = 1\n[rig]\n[[rig.sensors]]\nid = "K1"\nposition_m = 5\nlook_at_m = [1, 0, 0]\n',

@@ -223,6 +223,9 @@ def _check_subjects(subjects, recordings, where) -> None:
             or recordings.calibration_color_frames < 1):
         raise file_error(where, "recordings: trials_per_subject, calibration_frames and "
                          "calibration_color_frames must be >= 1")
+    if not recordings.reference_ankle_marker_sd_m >= 0:
+        raise file_error(where, "recordings: reference_ankle_marker_sd_m must be >= 0, got "
+                         f"{recordings.reference_ankle_marker_sd_m!r}")
 
 
 def _check_rig(sensors, markers, where) -> None:
