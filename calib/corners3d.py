@@ -12,6 +12,9 @@ out. So no corner is read from depth directly. Instead (kviz's method):
 2. a plane n . p = d is fitted to them by least squares with iterative rejection of outliers
    (beyond 3 robust SDs); pooling every frame's points averages the depth noise;
 3. each corner's colour ray (the corner averaged over the frames) is intersected with the plane.
+   The capture is static, so a frame whose corners lie more than MAX_FRAME_CORNER_OFF_PX from
+   the median of all frames' found another edge (a print whose paper sits at a binarisation
+   level can decode with one side on its board's edge) and is left out of the average.
 
 A depth hole under a corner therefore does not matter; too few depth points on the print
 (out of range, or holes over the whole marker) is an error naming the sensor and marker.
@@ -36,6 +39,7 @@ GROW_SCALE = 1.4  # then also the points around it, out to the outline scaled by
 MIN_DEPTH_COVERAGE = 0.6
 OUTLIER_ROBUST_SDS = 3.0
 FRAMES_AT_ONCE = 15
+MAX_FRAME_CORNER_OFF_PX = 1.0  # a static print's corners scatter 0.01-0.05 px between frames
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,8 @@ class LiftedCorners:
     corners_px: np.ndarray  # (n_corners, 2) the colour corners averaged over frames
     corner_spread_px: float  # largest SD of a corner over the frames
     plane: MarkerPlane
-    n_frames: int
+    n_frames: int  # frames whose corners were averaged
+    n_frames_off: int = 0  # frames left out: their corners off the others' (see above)
 
 
 class CornerLiftError(ValueError):
@@ -76,8 +81,9 @@ def lift_corners(corners_px_per_frame: np.ndarray, depth_frames_mm: np.ndarray,
     seen = np.isfinite(corners).all(axis=(1, 2))
     if not seen.any():
         raise CornerLiftError("not detected in any frame")
-    mean_corners_px = corners[seen].mean(axis=0)
-    spread_px = float(corners[seen].std(axis=0).max()) if seen.sum() > 1 else 0.0
+    agreeing = _agreeing_frames(corners[seen])
+    mean_corners_px = agreeing.mean(axis=0)
+    spread_px = float(agreeing.std(axis=0).max()) if len(agreeing) > 1 else 0.0
     points_sensor = _points_on_print(mean_corners_px, depth_frames_mm, cameras)
     plane_sensor = fit_plane(points_sensor)
     if GROW_SCALE > INSIDE_SHRINK:
@@ -92,8 +98,18 @@ def lift_corners(corners_px_per_frame: np.ndarray, depth_frames_mm: np.ndarray,
     return LiftedCorners(
         corners_sensor_m=rigid.apply(cameras.sensor_from_color, corners_color),
         corners_px=mean_corners_px, corner_spread_px=spread_px, plane=plane,
-        n_frames=int(seen.sum()),
+        n_frames=len(agreeing), n_frames_off=int(seen.sum()) - len(agreeing),
     )
+
+
+def _agreeing_frames(corners_px: np.ndarray) -> np.ndarray:
+    """(k, n_corners, 2) the frames (of (n, n_corners, 2)) whose every corner lies within
+    MAX_FRAME_CORNER_OFF_PX of the median frame's; all of them if fewer than half agree (no
+    majority to trust: the plane fit and the Procrustes residual judge those)."""
+    median = np.median(corners_px, axis=0)
+    off_px = np.linalg.norm(corners_px - median, axis=2).max(axis=1)
+    agree = off_px <= MAX_FRAME_CORNER_OFF_PX
+    return corners_px[agree] if 2 * agree.sum() > len(corners_px) else corners_px
 
 
 def _points_on_print(corners_px: np.ndarray, depth_frames_mm: np.ndarray,

@@ -46,6 +46,11 @@ from calib.marker_model import (
 )
 
 LIVESCAN_GREY_THRESHOLD = 120  # marker.cpp
+# Binarisations tried in turn: marker.cpp's fixed level, then the image's own Otsu level (a
+# dim print's paper can sit at the fixed level: 121 DN for K5's marker 3 on the simulated
+# avenue's seed 101, where the fixed level shredded the margin and the adaptive one joined the
+# banner to the board's edge, and the rig could not be calibrated), then the adaptive one.
+DEFAULT_THRESHOLDS = (LIVESCAN_GREY_THRESHOLD, "otsu", "adaptive")
 LIVESCAN_APPROX_FACTOR = 0.12  # marker.cpp: approxPolyDP epsilon = 0.12 sqrt(contour area)
 LIVESCAN_MIN_AREA_PX = 100.0  # marker.cpp
 
@@ -75,7 +80,7 @@ class LiveScanDetector:
         lie farther off).
     """
 
-    def __init__(self, thresholds: tuple[int | str, ...] = (LIVESCAN_GREY_THRESHOLD, "adaptive"),
+    def __init__(self, thresholds: tuple[int | str, ...] = DEFAULT_THRESHOLDS,
                  min_area_px: float = LIVESCAN_MIN_AREA_PX,
                  approx_factor: float = LIVESCAN_APPROX_FACTOR,
                  adaptive_block_fraction: float = 0.08, adaptive_offset_dn: float = 10.0,

@@ -156,6 +156,11 @@ class RigCalibration:
                 except CornerLiftError as error:
                     self._note_unused(capture.sensor_id, marker_id, str(error))
                     continue
+                if lifted.n_frames_off:
+                    self.notes_.append(
+                        f"{capture.sensor_id}: marker {marker_id}: {lifted.n_frames_off} of "
+                        f"{lifted.n_frames + lifted.n_frames_off} frames' corners lay off the "
+                        "others' (another edge found) and were left out")
                 observation = observe_marker(capture.sensor_id, marker_id, lifted, model,
                                              self.target.size_m)
                 problem = observation_problem(observation, self.target.size_m)

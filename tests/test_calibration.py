@@ -199,6 +199,28 @@ def test_depth_holes_under_a_corner_do_not_matter(session, calibrated, captures)
     assert ("K1", 1) in [(o.sensor_id, o.marker_id) for o in result.observations_]
 
 
+def test_frames_whose_corners_found_another_edge_are_left_out(calibrated, captures):
+    # As on the avenue's seed 101, where K5's dim marker 3 decoded in 3 of 20 frames with its
+    # right side on the board's edge: top right 10 px in, bottom right 23 px out and down.
+    k5 = next(c for c in captures if c.sensor_id == "K5")
+    frames = list(k5.detections)
+    right_side_off_px = np.array([[0, 0], [0, 0], [0, 0], [-10, 0], [23, 15]])
+    for k in (1, 2, 5):
+        detections = tuple(
+            dataclasses.replace(d, corners_px=d.corners_px + right_side_off_px)
+            if d.marker_id == 3 else d for d in frames[k].detections)
+        frames[k] = dataclasses.replace(frames[k], detections=detections)
+    bent = [dataclasses.replace(c, detections=tuple(frames)) if c.sensor_id == "K5" else c
+            for c in captures]
+    result = RigCalibration(TargetSpec()).calibrate(bent)
+    observation = next(o for o in result.observations_ if (o.sensor_id, o.marker_id) == ("K5", 3))
+    assert (observation.lifted.n_frames, observation.lifted.n_frames_off) == (17, 3)
+    assert "K5: marker 3: 3 of 20 frames' corners lay off the others'" in " ".join(result.notes_)
+    position_m, _ = rigid.pose_difference(result.world_from_sensor_["K5"],
+                                          calibrated.result.world_from_sensor_["K5"])
+    assert position_m < 0.0005
+
+
 def test_a_sensor_whose_markers_have_no_depth_is_named_with_the_reasons(captures):
     no_depth = [dataclasses.replace(c, depth_frames_mm=np.zeros_like(c.depth_frames_mm))
                 if c.sensor_id == "K5" else c for c in captures]

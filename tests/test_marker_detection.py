@@ -21,7 +21,7 @@ import pytest
 from PIL import Image
 
 from calib.aruco_marker import ArucoDetector
-from calib.livescan_marker import LiveScanDetector
+from calib.livescan_marker import LIVESCAN_GREY_THRESHOLD, LiveScanDetector
 from calib.marker_model import (
     BANNER_VERTICES_UNITS,
     CODE_CELL_CENTRES_UNITS,
@@ -38,6 +38,7 @@ from capture.sim.model import look_at
 from capture.sim.render import project_color
 from capture.sim.scenario import MarkerSpec, scenario_from_dict
 from capture.sim.scene import build_scene, marker_corners_m, world_from_marker
+from kviz.sim_session import rng_for
 from tests.conftest import SHARED_DATA
 
 MARKER_DIR = SHARED_DATA / "livescan3d-markers"
@@ -329,6 +330,28 @@ def test_the_simulated_avenue_capture_shows_markers_1_and_2_to_k1(livescan):
         error_px = np.linalg.norm(
             detection.corners_px - project_color(marker_corners_m(marker), pose), axis=1)
         assert error_px.max() < SIM_CORNER_TOLERANCE_PX, error_px
+
+
+def test_a_dim_print_at_the_fixed_level_is_found_by_the_images_own_level(livescan):
+    """K5's first calibration frame on the simulated avenue's seed 101 (its capture's lighting
+    draw): marker 3's paper sits at 121 DN, the fixed level 120 shreds its margin and the
+    adaptive level joins the banner to its board's edge, so marker.cpp's level and the adaptive
+    one alone miss it (and the rig could not be calibrated); the image's Otsu level finds it."""
+    scenario = scenario_from_dict({"seed": 101, "rig": {"preset": "avenue"}})
+    sensor = next(s for s in scenario.sensors if s.id == "K5")
+    pose = look_at(sensor.position_m, sensor.look_at_m)
+    rng = rng_for(scenario, "calibration", "K5")  # as the simulator draws that capture
+    image = ColorCamera(build_scene(scenario.markers, with_markers=True), pose,
+                        rng=rng).render(rng)
+    assert 3 not in LiveScanDetector(thresholds=(LIVESCAN_GREY_THRESHOLD, "adaptive")).detect(
+        image).ids()
+    found = livescan.detect(image)
+    assert 3 in found.ids()
+    detection = next(d for d in found.detections if d.marker_id == 3)
+    marker = next(m for m in scenario.markers if m.id == 3)
+    error_px = np.linalg.norm(
+        detection.corners_px - project_color(marker_corners_m(marker), pose), axis=1)
+    assert error_px.max() < SIM_CORNER_TOLERANCE_PX, error_px
 
 
 # --- ArUco --------------------------------------------------------------------------------------
