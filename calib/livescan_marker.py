@@ -46,11 +46,12 @@ from calib.marker_model import (
 )
 
 LIVESCAN_GREY_THRESHOLD = 120  # marker.cpp
-# Binarisations tried in turn: marker.cpp's fixed level, then the image's own Otsu level (a
-# dim print's paper can sit at the fixed level: 121 DN for K5's marker 3 on the simulated
-# avenue's seed 101, where the fixed level shredded the margin and the adaptive one joined the
-# banner to the board's edge, and the rig could not be calibrated), then the adaptive one.
-DEFAULT_THRESHOLDS = (LIVESCAN_GREY_THRESHOLD, "otsu", "adaptive")
+# Binarisations tried in turn: the image's own Otsu level, then the adaptive one. marker.cpp's
+# fixed 120 (LIVESCAN_GREY_THRESHOLD) is not among them: a dim print's paper can sit at it (121
+# DN for K5's marker 3 on the simulated avenue's seed 101, where 120 shredded the margin and the
+# adaptive level joined the banner to its board's edge, and the rig could not be calibrated),
+# and Otsu's level costs less to try (24.9 against 26.1 ms a 1080p frame, both with adaptive).
+DEFAULT_THRESHOLDS = ("otsu", "adaptive")
 LIVESCAN_APPROX_FACTOR = 0.12  # marker.cpp: approxPolyDP epsilon = 0.12 sqrt(contour area)
 LIVESCAN_MIN_AREA_PX = 100.0  # marker.cpp
 

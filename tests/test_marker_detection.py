@@ -334,9 +334,9 @@ def test_the_simulated_avenue_capture_shows_markers_1_and_2_to_k1(livescan):
 
 def test_a_dim_print_at_the_fixed_level_is_found_by_the_images_own_level(livescan):
     """K5's first calibration frame on the simulated avenue's seed 101 (its capture's lighting
-    draw): marker 3's paper sits at 121 DN, the fixed level 120 shreds its margin and the
-    adaptive level joins the banner to its board's edge, so marker.cpp's level and the adaptive
-    one alone miss it (and the rig could not be calibrated); the image's Otsu level finds it."""
+    draw): marker 3's paper sits at 121 DN, marker.cpp's fixed level 120 shreds its margin and
+    the adaptive level joins the banner to its board's edge, so those two miss it (and the rig
+    could not be calibrated); the image's Otsu level, the detector's first, finds it."""
     scenario = scenario_from_dict({"seed": 101, "rig": {"preset": "avenue"}})
     sensor = next(s for s in scenario.sensors if s.id == "K5")
     pose = look_at(sensor.position_m, sensor.look_at_m)
