@@ -1,6 +1,7 @@
-"""Markers through a static capture: a full search of the first frame, then in later frames
-only the neighbourhoods of what the first frame found (a 1080p search costs about 0.1 s, a
-window around a marker a few ms; the rig and the prints do not move during a capture)."""
+"""Markers through a static capture: full searches of the first, middle and last frames, then
+in the other frames only the neighbourhoods of what those found (a 1080p search costs about
+25 ms, a window around a marker a few; the rig and the prints do not move during a capture,
+but someone may walk past a print while the first frame is taken)."""
 
 from __future__ import annotations
 
@@ -15,16 +16,30 @@ WINDOW_MIN_MARGIN_PX = 24
 
 
 def detect_through_capture(detector, color_frames) -> tuple[ImageDetections, ...]:
-    """detector: anything with detect(bgr) -> ImageDetections. Frames in which the first
-    search found nothing are searched whole."""
-    frames = iter(color_frames)
-    first = detector.detect(next(frames))
-    windows = [_window(d.corners_px, first_frame_shape(color_frames)) for d in first.detections]
-    found = [first]
-    for frame in frames:
-        found.append(_detect_in_windows(detector, frame, windows) if windows
-                     else detector.detect(frame))
-    return tuple(found)
+    """detector: anything with detect(bgr) -> ImageDetections. The frames are searched whole
+    where the full searches found nothing."""
+    n_frames = len(color_frames)
+    full = {k: detector.detect(color_frames[k]) for k in sorted({0, n_frames // 2, n_frames - 1})}
+    shape = first_frame_shape(color_frames)
+    windows = [_window(d.corners_px, shape) for d in _first_of_each_id(full.values())]
+
+    def search(k: int) -> ImageDetections:
+        if k in full:
+            return full[k]
+        if windows:
+            return _detect_in_windows(detector, color_frames[k], windows)
+        return detector.detect(color_frames[k])
+
+    return tuple(search(k) for k in range(n_frames))
+
+
+def _first_of_each_id(searches) -> list[MarkerDetection]:
+    """Each marker id's detection in the earliest full search that found it."""
+    first: dict[int, MarkerDetection] = {}
+    for found in searches:
+        for detection in found.detections:
+            first.setdefault(detection.marker_id, detection)
+    return list(first.values())
 
 
 def first_frame_shape(color_frames) -> tuple[int, int]:

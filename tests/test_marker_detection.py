@@ -33,6 +33,7 @@ from calib.marker_model import (
     mirror_cells,
     mirror_confusions,
 )
+from calib.marker_tracking import detect_through_capture
 from capture.sim.color_render import ColorCamera
 from capture.sim.model import look_at
 from capture.sim.render import project_color
@@ -393,3 +394,22 @@ def test_aruco_rejects_unknown_settings():
         ArucoDetector("DICT_9X9_1")
     with pytest.raises(ValueError, match="corner_refinement"):
         ArucoDetector(corner_refinement="magic")
+
+
+def test_a_print_hidden_in_the_first_frame_is_found_in_the_others(livescan):
+    """Someone walks past marker 2 while K1's first frame is taken: the middle and last
+    frames are searched whole too, so the frames after the first still find it."""
+    scenario = scenario_from_dict({"rig": {"preset": "avenue"}})
+    sensor = next(s for s in scenario.sensors if s.id == "K1")
+    pose = look_at(sensor.position_m, sensor.look_at_m)
+    camera = ColorCamera(build_scene(scenario.markers, with_markers=True), pose,
+                         rng=np.random.default_rng(0))
+    frames = [camera.render(np.random.default_rng(10 + k)) for k in range(5)]
+    marker_2 = next(m for m in scenario.markers if m.id == 2)
+    corners = project_color(marker_corners_m(marker_2), pose)
+    (u0, v0), (u1, v1) = np.floor(corners.min(axis=0)) - 10, np.ceil(corners.max(axis=0)) + 10
+    frames[0] = frames[0].copy()
+    frames[0][int(v0):int(v1), int(u0):int(u1)] = (80, 70, 90)  # a passer-by's coat
+    found = detect_through_capture(livescan, frames)
+    assert found[0].ids() == [1]
+    assert [f.ids() for f in found[1:]] == [[1, 2]] * 4
