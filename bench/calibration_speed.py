@@ -13,8 +13,8 @@ walk because a scenario needs one). Then:
    as calibrate_session does, then RigCalibration.calibrate with its top-level steps timed by
    wrapping the functions it calls (the logic is not copied), then write_outputs.
 3. Detection per frame: the LiveScan3D detector searching every whole 1080p frame of every
-   sensor (the calibration itself searches only the first frame whole and then windows around
-   what it found: that per-frame cost is given too). The simulator renders LiveScan3D prints
+   sensor (the calibration itself searches only the first, middle and last frames whole and
+   the others in windows around what those found: that per-frame cost is given too). The simulator renders LiveScan3D prints
    only, so for ArUco each frame gets DICT_4X4_50 prints (cv2.aruco.generateImageMarker) drawn
    over its banners, with the same ids, then kviz's ArucoDetector runs on it.
 4. ICP per pair: each pairwise registration MultiwayIcp makes during that calibration, on the
@@ -268,8 +268,8 @@ def frame_rows(passes: list[SensorPass]) -> list[dict]:
     return [spread_row("detection", "LiveScan3D, whole 1080p frame (simulator's frames)",
                        livescan, "ms"),
             corner_fit_row(passes),
-            spread_row("detection", "LiveScan3D as calibrate runs it (first frame whole, then "
-                       "windows), mean per frame of each sensor", tracked, "ms"),
+            spread_row("detection", "LiveScan3D as calibrate runs it (3 frames whole, the "
+                       "others in windows), mean per frame of each sensor", tracked, "ms"),
             spread_row("detection", f"ArUco {ARUCO_DICTIONARY}, whole 1080p frame (prints drawn "
                        f"over the banners; {found} of {drawn} found)", aruco, "ms")]
 
@@ -395,7 +395,7 @@ def _livescan_why(whole: dict, corner_fit: dict, tracked: dict) -> str:
            f"{corner_fit['markers_per_frame']:.1f} markers")
     if corner_fit["fits_per_frame"] >= 1.5 * corner_fit["markers_per_frame"]:
         why += " (both binarisations find each banner, and each is fitted)"
-    return why + (f"; as calibrate runs it (windows after the first frame) "
+    return why + (f"; as calibrate runs it (windows outside 3 whole frames) "
                   f"{tracked['median']:.1f} ms a frame")
 
 
