@@ -14,9 +14,10 @@ walk because a scenario needs one). Then:
    wrapping the functions it calls (the logic is not copied), then write_outputs.
 3. Detection per frame: the LiveScan3D detector searching every whole 1080p frame of every
    sensor (the calibration itself searches only the first, middle and last frames whole and
-   the others in windows around what those found: that per-frame cost is given too). The simulator renders LiveScan3D prints
-   only, so for ArUco each frame gets DICT_4X4_50 prints (cv2.aruco.generateImageMarker) drawn
-   over its banners, with the same ids, then kviz's ArucoDetector runs on it.
+   the others in windows around what those found: that per-frame cost is given too). The
+   simulator renders LiveScan3D prints only, so for ArUco each frame gets DICT_4X4_50 prints
+   (cv2.aruco.generateImageMarker) drawn over its banners, with the same ids, then kviz's
+   ArucoDetector runs on it.
 4. ICP per pair: each pairwise registration MultiwayIcp makes during that calibration, on the
    session's clouds, timed one by one (cropping to the overlap and the ICP iterations).
 
