@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import open3d as o3d
 
-from calib.rigid import rigid_transform
+from calib.rigid import rigid_transform, skew
 
 UP = np.array([0.0, 0.0, 1.0])
 NORMAL_RADIUS_VOXELS = 3.0  # normals from the neighbours within 3 voxels
@@ -91,8 +91,8 @@ def smallest_rotation(from_unit: np.ndarray, to_unit: np.ndarray) -> np.ndarray:
     v, c = np.cross(a, b), float(a @ b)
     if c <= -1.0 + 1e-12:
         raise ValueError("the floor's normal points straight down: cannot level by a tilt")
-    skew = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + skew + skew @ skew / (1.0 + c)
+    v_x = skew(v)
+    return np.eye(3) + v_x + v_x @ v_x / (1.0 + c)
 
 
 # --- steps ---------------------------------------------------------------------------------------

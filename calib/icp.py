@@ -34,7 +34,15 @@ import open3d as o3d
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
-from calib.rigid import apply, from_vector, invert, kabsch, pose_difference, to_vector
+from calib.rigid import (
+    apply,
+    from_vector,
+    invert,
+    kabsch,
+    pose_difference,
+    skew,
+    to_vector,
+)
 
 registration = o3d.pipelines.registration
 
@@ -468,13 +476,10 @@ def marker_disagreement(icp_target_from_source: np.ndarray, marker_target_from_s
 def _adjoint(transform: np.ndarray) -> np.ndarray:
     """6x6 adjoint of a rigid motion on (rotation, translation) vectors:
     T exp(x) T^-1 = exp(Ad x), Ad = [[R, 0], [[t]x R, R]]."""
-    rotation, translation = transform[:3, :3], transform[:3, 3]
-    skew = np.array([[0.0, -translation[2], translation[1]],
-                     [translation[2], 0.0, -translation[0]],
-                     [-translation[1], translation[0], 0.0]])
+    rotation = transform[:3, :3]
     adjoint = np.zeros((6, 6))
     adjoint[:3, :3] = adjoint[3:, 3:] = rotation
-    adjoint[3:, :3] = skew @ rotation
+    adjoint[3:, :3] = skew(transform[:3, 3]) @ rotation
     return adjoint
 
 

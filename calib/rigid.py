@@ -42,6 +42,12 @@ def pose_difference(a_from_b: np.ndarray, c_from_b: np.ndarray) -> tuple[float, 
             rotation_angle_deg(difference[:3, :3]))
 
 
+def skew(vector: np.ndarray) -> np.ndarray:
+    """(3, 3) [v]x, the cross-product matrix: [v]x w = v x w."""
+    x, y, z = vector
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
 def from_vector(vector: np.ndarray) -> np.ndarray:
     """(6,) rotation vector (radians) + translation (m) -> 4x4."""
     return rigid_transform(Rotation.from_rotvec(vector[:3]).as_matrix(), vector[3:])
